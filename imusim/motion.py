@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Motion", "PathError"]
+__all__ = ["Motion", "PathError", "euler_rate_derivative"]
 
 
 @dataclass
@@ -43,3 +43,42 @@ class PathError(ValueError):
         super().__init__(f"{path}: {message}")
         self.path = path
         self.message = message
+
+
+def euler_rate_derivative(yawd, yawdd, pitch, pitchd, pitchdd, roll, rolld, rolldd):
+    """Time derivative of the body rate of z-y-x Euler angles, d w_nb^b / dt [rad/s^2].
+
+    The body rate of yaw, pitch, roll is w = [roll' - yaw' sp, pitch' cr + yaw' sr cp,
+    -pitch' sr + yaw' cr cp] (sp = sin pitch, cr = cos roll, ...); this is its derivative by the
+    product rule, for sources whose angles have analytic second derivatives.
+
+    Parameters
+    ----------
+    yawd, yawdd : ndarray (n,)
+        First and second derivatives of yaw [rad/s, rad/s^2] (yaw itself does not enter).
+    pitch, pitchd, pitchdd : ndarray (n,)
+        Pitch [rad] and its first two derivatives [rad/s, rad/s^2].
+    roll, rolld, rolldd : ndarray (n,)
+        Roll [rad] and its first two derivatives [rad/s, rad/s^2].
+
+    Returns
+    -------
+    ndarray (n, 3)
+        d w_nb^b / dt in body axes [rad/s^2].
+    """
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    return np.stack(
+        [
+            rolldd - yawdd * sp - yawd * pitchd * cp,
+            pitchdd * cr
+            - pitchd * rolld * sr
+            + yawdd * sr * cp
+            + yawd * (rolld * cr * cp - pitchd * sr * sp),
+            -pitchdd * sr
+            - pitchd * rolld * cr
+            + yawdd * cr * cp
+            - yawd * (rolld * sr * cp + pitchd * cr * sp),
+        ],
+        -1,
+    )

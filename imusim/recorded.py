@@ -31,7 +31,7 @@ from pydantic import Field
 from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
-from .motion import Motion
+from .motion import Motion, euler_rate_derivative
 from .schema import Model, NonNegative, Positive, Real
 
 __all__ = [
@@ -408,6 +408,23 @@ class RecordedTrajectory:
         w = np.stack([rd - yd * sp, pd * cr + yd * sr * cp, -pd * sr + yd * cr * cp], -1)
         q = quat.from_euler(yaw, pitch, roll)
         return Motion(v, a, q, w, quat.wrap_pi(yaw), pitch, roll)
+
+    def angular_acceleration(self, t):
+        """Angular acceleration d w_nb^b / dt [rad/s^2], shape (n, 3), in body axes.
+
+        The derivative of :meth:`motion`'s body rate from the Euler splines' first two
+        derivatives (the quintic is C^4, so it is continuous); used by body-axis vibration.
+
+        Parameters
+        ----------
+        t : ndarray (n,)
+            Times [s].
+        """
+        t = np.asarray(t, float)
+        yaw_d, pitch_d, roll_d = (s(t, 1) for s in self._att)
+        yaw_dd, pitch_dd, roll_dd = (s(t, 2) for s in self._att)
+        pitch, roll = self._att[1](t), self._att[2](t)
+        return euler_rate_derivative(yaw_d, yaw_dd, pitch, pitch_d, pitch_dd, roll, roll_d, roll_dd)
 
     def epoch_times(self, rate_hz):
         """IMU epochs t_k = k / rate for k = 0 ... floor(duration * rate) [s]."""

@@ -40,7 +40,7 @@ from numpy.polynomial import polynomial as _poly
 from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
-from .motion import Motion, PathError
+from .motion import Motion, PathError, euler_rate_derivative
 from .segments import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S, MIN_DURATION_S
 from .waypoints import fly_waypoints, leg_horizontal
 
@@ -459,7 +459,9 @@ class _PiecewisePoly:
     def __init__(self, coeffs):
         self.c = [np.ascontiguousarray(coeffs[:, k]) for k in range(coeffs.shape[1])]
         d = [coeffs]
-        for _ in range(2):
+        # Up to the third derivative: the angular acceleration of a coordinated turn's bank
+        # needs the third derivative of the heading (Trajectory.angular_acceleration).
+        for _ in range(3):
             prev = d[-1]
             d.append(prev[:, 1:] * np.arange(1, prev.shape[1]))
         self._d = [[np.ascontiguousarray(x[:, k]) for k in range(x.shape[1])] for x in d]
@@ -480,6 +482,30 @@ class _PiecewisePoly:
 def _path_velocity(s, cg, sg, cp, sp):
     """NED velocity of speed s along heading psi and flight-path angle gamma (their cos, sin)."""
     return np.stack([s * cg * cp, s * cg * sp, -s * sg], -1)
+
+
+def _clenshaw(coef, x, idx=None):
+    """Chebyshev series sum_k coef[k] T_k(x) by Clenshaw's recurrence, shape (n, 3).
+
+    ``coef`` is (K, 3) for one sub-piece, or (K, P, 3) with ``idx`` the sub-piece of each x.
+    """
+
+    def ck(k):
+        return coef[k] if idx is None else coef[k][idx]
+
+    b1 = np.broadcast_to(ck(-1), x.shape[:1] + (3,)).copy()
+    b2 = np.zeros_like(b1)
+    x2 = 2.0 * x
+    tmp = np.empty_like(b1)
+    for k in range(coef.shape[0] - 2, 0, -1):
+        np.multiply(x2, b1, out=tmp)
+        tmp -= b2
+        tmp += ck(k)
+        b1, b2, tmp = tmp, b1, b2
+    out = x * b1
+    out -= b2
+    out += ck(0)
+    return out
 
 
 class Trajectory:
@@ -627,6 +653,88 @@ class Trajectory:
         q = quat.from_euler(psi, pitch, roll)
         return Motion(v, a, q, w, quat.wrap_pi(psi), pitch, roll)
 
+    def angular_acceleration(self, t):
+        """Angular acceleration d w_nb^b / dt of the body relative to NED, in body axes.
+
+        The derivative of :meth:`motion`'s ``w_nb_b``, in closed form from the same path
+        variables (one derivative higher), so that a body-axis displacement riding on this
+        attitude (:mod:`imusim.vibration`) has an exact second derivative.  Only vibration asks
+        for it: :meth:`motion` does not compute it.
+
+        Parameters
+        ----------
+        t : ndarray (n,)
+            Times [s].
+
+        Returns
+        -------
+        ndarray (n, 3)
+            d w_nb^b / dt [rad/s^2]: the derivative of the body-axis components.
+        """
+        idx, tau = self._locate(t)
+        if self.vehicle == "static":
+            dw = self._axis[idx] * self._theta(idx, tau, 2)[:, None]
+            if self._has_osc:
+                self._oscillation_acceleration(idx, tau, dw)
+            return dw
+        psid, psidd = self._psi(idx, tau, 1), self._psi(idx, tau, 2)
+        gam, gamd, gamdd = (self._gam(idx, tau, nu) for nu in range(3))
+        if self._susp is not None:
+            sr_, sp_ = self._susp
+            roll, rolld, rolldd = (sr_(idx, tau, nu) for nu in range(3))
+            pitch, pitchd, pitchdd = (
+                g + sp_(idx, tau, nu) for nu, g in enumerate((gam, gamd, gamdd))
+            )
+            return euler_rate_derivative(psid, psidd, pitch, pitchd, pitchdd, roll, rolld, rolldd)
+        if self.vehicle == "aircraft":
+            # roll = atan(k), k = s psi' / g: differentiated twice by the chain rule.
+            s, sd, sdd = (self._s(idx, tau, nu) for nu in range(3))
+            psiddd = self._psi(idx, tau, 3)
+            k = s * psid / earth.G0
+            kd = (sd * psid + s * psidd) / earth.G0
+            kdd = (sdd * psid + 2.0 * sd * psidd + s * psiddd) / earth.G0
+            den = 1.0 + k * k
+            roll = np.arctan(k)
+            rolld = kd / den
+            rolldd = kdd / den - 2.0 * k * kd * kd / (den * den)
+        else:
+            roll = np.zeros_like(psid)
+            rolld = rolldd = roll
+        return euler_rate_derivative(psid, psidd, gam, gamd, gamdd, roll, rolld, rolldd)
+
+    def _oscillation_acceleration(self, idx, tau, dw):
+        """Overwrite dw in place on the coning and sculling pieces: d/dt of _oscillate's w."""
+        kind = self._osc_kind[idx]
+        for k in (1, 2):
+            sel = np.nonzero(kind == k)[0]
+            if sel.size == 0:
+                continue
+            i, tt = idx[sel], tau[sel]
+            e, ed, edd = (self._theta(i, tt, nu) for nu in range(3))
+            om = self._osc_omega[i][:, None]
+            phi = self._phase(i, tt)
+            c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+            fr = self._osc_frame[i]
+            e1, e2, e3 = fr[:, 0], fr[:, 1], fr[:, 2]
+            amp = self._osc_amp[i][:, None]
+            if k == 1:
+                # u' = Omega u_perp, u_perp' = -Omega u, alpha = amp E: differentiating
+                # w = alpha' u + sin(alpha) Omega u_perp - (1 - cos alpha) Omega e3.
+                alpha, alphad, alphadd = amp * e[:, None], amp * ed[:, None], amp * edd[:, None]
+                u = e1 * c + e2 * s
+                up = -e1 * s + e2 * c
+                sa = np.sin(alpha)
+                dw[sel] = (
+                    (alphadd - sa * om * om) * u
+                    + alphad * om * (1.0 + np.cos(alpha)) * up
+                    - sa * alphad * om * e3
+                )
+            else:
+                thetadd = amp[:, 0] * (
+                    edd * s[:, 0] + 2.0 * ed * om[:, 0] * c[:, 0] - e * om[:, 0] ** 2 * s[:, 0]
+                )
+                dw[sel] = e3 * thetadd[:, None]
+
     # -- classic strapdown test motions (static platform) ---------------------------------------
     def _phase(self, i, tau):
         return self._osc_phase0[i] + self._osc_omega[i] * tau
@@ -741,12 +849,17 @@ class Trajectory:
         idx = np.searchsorted(self._pos_breaks, t, side="right") - 1
         np.clip(idx, 0, len(self._pos_t0) - 1, out=idx)
         x = (2.0 * (t - self._pos_t0[idx]) / self._pos_L[idx] - 1.0)[:, None]
-        c = self._pos_coef
-        b1 = c[-1][idx]
-        b2 = np.zeros_like(b1)
-        for k in range(c.shape[0] - 2, 0, -1):
-            b1, b2 = 2.0 * x * b1 - b2 + c[k][idx], b1
-        out = x * b1 - b2 + c[0][idx]
+        out = np.empty(x.shape[:1] + (3,))
+        # Sorted times fall in few sub-pieces: Clenshaw on each run of one sub-piece uses its
+        # coefficients as scalars instead of gathering them for every sample (the same
+        # operations on the same numbers, so the same bits as one gathered recurrence).
+        cuts = np.flatnonzero(idx[1:] != idx[:-1]) + 1
+        if 0 < len(idx) and cuts.size <= 16:
+            edges = np.concatenate([[0], cuts, [len(idx)]])
+            for a, b in zip(edges[:-1], edges[1:], strict=True):
+                out[a:b] = _clenshaw(self._pos_coef[:, idx[a]], x[a:b])
+        else:
+            out[:] = _clenshaw(self._pos_coef, x, idx)
         # Longitude is integrated unwrapped (smooth across the antimeridian) and reported in
         # (-pi, pi].
         return out[:, 0], quat.wrap_pi(out[:, 1]), out[:, 2]

@@ -1,23 +1,36 @@
 """Vibration added to the body's motion: sinusoidal tones and band-limited random vibration.
 
 Both are sums of sinusoids with exact derivatives, faded in over ``ramp_s`` by the quintic
-smoothstep E(t) so that the run starts at the profile's initial state:
+smoothstep E(t) so that the run starts at the profile's initial state.  Every amplitude is per
+body axis [x, y, z] (forward, right, down of the vehicle):
 
 * a rotation vector rho(t) in body axes (angular vibration), q = q_path ⊗ exp(rho), whose body
   rate is exactly w = exp(rho)* w_path exp(rho) + J_r(rho) rho', J_r the right Jacobian of SO(3);
-* a displacement delta(t) in NED axes (linear vibration): v = v_path + delta', dv/dt = a_path +
-  delta'', and lat, lon, h shifted by delta_N / (R_M + h), delta_E / ((R_N + h) cos lat),
-  -delta_D.  Mapping the displacement with the radii at the path's position makes position and
-  velocity consistent to O(|delta| |v| / R) (1e-12 m/s for a millimetre at 20 m/s), far below
-  the round-trip bounds.
+* a displacement x(t) in body axes (linear vibration).  It rides on the base path's attitude
+  C_0 = C_b^n (not on the vibrated one): the vibration is the IMU's small motion relative to the
+  vehicle frame, so a car's vertical engine and road vibration stays along the car's z axis
+  through turns, hills and body roll.  In NED the displacement is delta = C_0 x and, with w_0 =
+  w_nb^b the path's body rate and w_0' its angular acceleration (``base.angular_acceleration``,
+  a closed form), dC_0/dt = C_0 [w_0 x] gives exactly
+
+      delta'  = C_0 (w_0 x x + x'),
+      delta'' = C_0 (w_0' x x + w_0 x (w_0 x x) + 2 w_0 x x' + x'')
+
+  (x the cross product between vectors).  Then v = v_path + delta', dv/dt = a_path + delta'',
+  and lat, lon, h are shifted by delta_N / (R_M + h), delta_E / ((R_N + h) cos lat), -delta_D.
+  Mapping the displacement with the radii at the path's position makes position and velocity
+  consistent to O(|delta| |v| / R) (1e-12 m/s for a millimetre at 20 m/s), far below the
+  round-trip bounds.  The path's angular acceleration is evaluated only when some linear
+  amplitude is non-zero.
 
 A tone at f with acceleration amplitude A [m/s^2] and rate amplitude R [rad/s] displaces by
-A / (2 pi f)^2 and turns by R / (2 pi f).  Random vibration over a band [f_lo, f_hi] with a
-one-sided PSD S (g^2/Hz for acceleration, (rad/s)^2/Hz for rate) is a random-phase multisine:
-M sinusoids at the centres of M equal bins of width df, each of amplitude sqrt(2 S df), phases
-uniform from :func:`imusim.streams.stream` (seed, "vibration", ...).  Its variance is S (f_hi -
-f_lo) exactly and its PSD, averaged over a bin, is S; the process is Gaussian in the limit of
-many components and periodic with period 1 / df.
+A / (2 pi f)^2 and turns by R / (2 pi f) (A is the amplitude of x'', the acceleration relative
+to the vehicle frame).  Random vibration over a band [f_lo, f_hi] with a one-sided PSD S (g^2/Hz
+for acceleration, (rad/s)^2/Hz for rate) is a random-phase multisine: M sinusoids at the centres
+of M equal bins of width df, each of amplitude sqrt(2 S df), phases uniform from
+:func:`imusim.streams.stream` (seed, "vibration", ...).  Its variance is S (f_hi - f_lo) exactly
+and its PSD, averaged over a bin, is S; the process is Gaussian in the limit of many components
+and periodic with period 1 / df.
 
 The ideal IMU's quadrature takes its points from the shortest piece of the motion
 (:mod:`imusim.inverse`): the vibrated trajectory adds breakpoints every quarter period of its
@@ -46,7 +59,8 @@ _ZERO = (0.0, 0.0, 0.0)
 
 
 class Tone(Model):
-    """A sinusoidal tone: amplitudes of acceleration (NED axes) and angular rate (body axes)."""
+    """A sinusoidal tone: amplitudes of acceleration [m/s^2] and angular rate [deg/s] per body
+    axis [x, y, z]."""
 
     frequency_hz: Annotated[Positive, Field(le=2000.0)]
     accel_mps2: Vector3 = _ZERO
@@ -54,7 +68,8 @@ class Tone(Model):
 
 
 class RandomBand(Model):
-    """Band-limited random vibration with flat one-sided PSDs per axis over [low_hz, high_hz]."""
+    """Band-limited random vibration with flat one-sided PSDs per body axis [x, y, z] over
+    [low_hz, high_hz]: acceleration [g^2/Hz] and angular rate [(rad/s)^2/Hz]."""
 
     low_hz: Positive
     high_hz: Annotated[Positive, Field(le=2000.0)]
@@ -81,9 +96,11 @@ class Vibration(Model):
     ramp_s: NonNegative = 1.0
 
 
-#: Presets: a car at ~2500 rpm (engine 2nd order at 83 Hz, 1st at 42 Hz; wheel hop 12 Hz) on a
-#: road (vertical 1-60 Hz), and a small multirotor (blade passing ~150 Hz, shaft ~75 Hz,
-#: broadband 20-300 Hz).  Amplitudes are typical of IMU mounts (a few 0.1 m/s^2, < 1 deg/s).
+#: Presets, amplitudes per body axis [x, y, z]: a car at ~2500 rpm (engine 2nd order at 83 Hz,
+#: 1st at 42 Hz, mostly along the body's z axis; wheel hop at 12 Hz along z, with roll and pitch)
+#: on a road (1-60 Hz, mostly along z), and a small multirotor (shaft ~75 Hz, blade passing
+#: ~150 Hz, broadband 20-300 Hz, largest along the thrust axis z).  Amplitudes are typical of IMU
+#: mounts (a few 0.1 m/s^2, < 1 deg/s).
 PRESETS: dict[str, dict] = {
     "car": {
         "tones": [
@@ -174,12 +191,22 @@ def _right_jacobian(rho, rhod):
 
 
 class Vibrated:
-    """A trajectory with vibration added (see module doc); the base's interface, delegated."""
+    """A trajectory with vibration added (see module doc); the base's interface, delegated.
+
+    Linear vibration needs ``base.angular_acceleration`` (segment and recorded trajectories have
+    it); a Vibrated does not provide one, so vibration does not nest.
+    """
 
     def __init__(self, base, vib: Vibration):
         self.base = base
         self.vibration = vib
         self._om, self._ph, self._lin, self._ang = _components(vib)
+        self._linear = bool(np.any(self._lin))
+        if self._linear and not hasattr(base, "angular_acceleration"):
+            raise ValueError(
+                "linear vibration rides on the base motion's attitude and needs its angular "
+                f"acceleration, which a {type(base).__name__} does not provide"
+            )
         self._ramp = float(vib.ramp_s)
         bp = base.breakpoints
         if self._om.size:
@@ -189,7 +216,9 @@ class Vibrated:
         self.breakpoints = bp
 
     def __getattr__(self, name):
-        if name == "base":  # not set yet (copy.copy): no delegation
+        # "base" is not set yet under copy.copy; the base's angular acceleration is not this
+        # motion's, so it must not be delegated either.
+        if name in ("base", "angular_acceleration"):
             raise AttributeError(name)
         return getattr(self.base, name)
 
@@ -220,10 +249,31 @@ class Vibrated:
             out[2] = E2 * raw[0] + 2.0 * E1 * raw[1] + E * raw[2]
         return out
 
+    def _displacement(self, t, m, nu_max):
+        """NED displacement delta = C_0 x [m] and its first nu_max (<= 2) derivatives.
+
+        ``m`` is the base motion at t (C_0 = C(m.q), w_0 = m.w_nb_b); module doc for the
+        formulas.
+        """
+        x = self._signals(t, self._lin, nu_max)
+        out = [quat.rotate(m.q, x[0])]
+        if nu_max >= 1:
+            w0 = m.w_nb_b
+            wx = quat.cross(w0, x[0])
+            out.append(quat.rotate(m.q, wx + x[1]))
+        if nu_max >= 2:
+            dw0 = self.base.angular_acceleration(t)
+            rel = quat.cross(dw0, x[0]) + quat.cross(w0, wx) + 2.0 * quat.cross(w0, x[1]) + x[2]
+            out.append(quat.rotate(m.q, rel))
+        return out
+
     def position(self, t):
         """Geodetic latitude, longitude [rad] and height [m], the path's plus the vibration's."""
         lat, lon, alt = self.base.position(t)
-        (d,) = self._signals(t, self._lin, 0)
+        if self._linear:
+            (d,) = self._displacement(t, self.base.motion(t), 0)
+        else:
+            (d,) = self._signals(t, self._lin, 0)
         R_M, R_N = earth.radii(lat)
         return (
             lat + d[:, 0] / (R_M + alt),
@@ -233,12 +283,18 @@ class Vibrated:
 
     def velocity(self, t):
         """NED velocity [m/s]: the path's plus the displacement's rate."""
-        return self.base.velocity(t) + self._signals(t, self._lin, 1)[1]
+        if not self._linear:
+            return self.base.velocity(t) + self._signals(t, self._lin, 1)[1]
+        m = self.base.motion(t)
+        return m.v_ned + self._displacement(t, m, 1)[1]
 
     def motion(self, t) -> Motion:
         """Truth with vibration: v, dv/dt, q and w_nb^b exactly (module doc)."""
         m = self.base.motion(t)
-        _, dd, ddd = self._signals(t, self._lin, 2)
+        if self._linear:
+            _, dd, ddd = self._displacement(t, m, 2)
+        else:
+            _, dd, ddd = self._signals(t, self._lin, 2)
         rho, rhod = self._signals(t, self._ang, 1)
         qr = quat.from_rotvec(rho)
         q = quat.multiply(m.q, qr)

@@ -45,3 +45,22 @@ def test_stopping_early_stops_the_threads():
     next(chunks)
     chunks.close()
     assert not [t for t in threading.enumerate() if t.name.startswith("imusim-window")]
+
+
+@pytest.mark.parametrize("name", ["car", "aircraft", "calibration", "static"])
+def test_blocks_inside_a_window_give_the_same_bits(monkeypatch, name):
+    """truth_window evaluates in cache-sized blocks; any block size gives one evaluation's bits."""
+    from imusim import inverse
+
+    run = plan(name, duration_s=60.0)
+    rate = run.profile.imu_rate_hz
+    n = run.traj.n_epochs(rate)
+    monkeypatch.setattr(inverse, "BLOCK_EPOCHS", 10**9)
+    whole = inverse.truth_window(run.traj, rate, 1, n)
+    for block in (1, 7, 1000):
+        monkeypatch.setattr(inverse, "BLOCK_EPOCHS", block)
+        blocked = inverse.truth_window(run.traj, rate, 1, n)
+        assert blocked.keys() == whole.keys()
+        for col, values in whole.items():
+            np.testing.assert_array_equal(blocked[col], values, err_msg=f"{col}, block {block}")
+            assert blocked[col].flags.c_contiguous

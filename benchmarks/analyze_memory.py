@@ -5,9 +5,9 @@ with ``--runs``.  Each measurement is a fresh ``python -c`` that runs :func:`imu
 analyze` on the shipped car profile over ``--duration`` seconds with the tactical IMU, and
 reports its own peak RSS (the parent: the reduction) and the largest peak of its worker
 processes (``RUSAGE_CHILDREN``).  The floor is the same measurement at 100 runs, in the same
-invocation; the maximum of ``--runs`` is :data:`imusim.montecarlo.MAX_RUNS` (10,000).
+invocation; the maximum of ``--runs`` is :data:`imusim.montecarlo.MAX_RUNS` (1,000,000).
 
-Run ``python benchmarks/analyze_memory.py [--duration 10] [--runs 100 1000 10000]``.
+Run ``python benchmarks/analyze_memory.py [--duration 10] [--runs 100 1000 10000 100000]``.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def measure(runs: int, duration_s: float) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0)
-    ap.add_argument("--runs", type=int, nargs="+", default=[100, 1000, 10000])
+    ap.add_argument("--runs", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     args = ap.parse_args()
     print(f"imusim analyze --profile car --duration {args.duration:g} --imu tactical")
     print(f"{'runs':>7} {'parent MB':>10} {'worker MB':>10} {'vs floor':>9} {'time s':>8}")

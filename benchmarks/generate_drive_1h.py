@@ -7,7 +7,8 @@ child's maximum resident set size.  The floors are measured in the same run, on 
 * ``write floor``: writing equal-sized random float64 tables (truth 32 columns, imu 13 columns,
   360,001 rows) through the same dataset writer (threads, sha256, manifest, atomic rename).
 
-Usage: ``python benchmarks/generate_drive_1h.py [--repeat N] [--rate HZ]``.  No timing here is
+Usage: ``python benchmarks/generate_drive_1h.py [--repeat N] [--rate HZ] [--imu GRADE]
+[--no-verify]``; issue 13's 1 kHz row is ``--rate 1000 --imu tactical``.  No timing here is
 asserted anywhere: the tests check correctness, this script reports speed.
 """
 
@@ -45,6 +46,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--imu", help="IMU grade for generate (the profile's own by default)")
+    ap.add_argument("--no-verify", action="store_true", help="skip the verify row")
     args = ap.parse_args()
 
     from parquet_floor import parquet_floor
@@ -70,6 +73,7 @@ def main() -> None:
                     "--out",
                     tmp / "drive",
                     "--force",
+                    *(["--imu", args.imu] if args.imu else []),
                 ]
             )
             for _ in range(args.repeat)
@@ -82,7 +86,10 @@ def main() -> None:
             parquet_floor(epochs, {"truth": 32, "imu": 13}, tmp / "floor")
             for _ in range(args.repeat)
         ]
-        ver = [_run([*exe, "verify", tmp / "drive", "--json"]) for _ in range(args.repeat)]
+        ver = [
+            _run([*exe, "verify", tmp / "drive", "--json"])
+            for _ in range(0 if args.no_verify else args.repeat)
+        ]
         best_gen = min(g[0] for g in gen)
         floor = min(i[0] for i in imp) + min(write)
         rows.append(("imusim generate (CLI, all files)", best_gen, max(g[1] for g in gen)))
@@ -90,10 +97,13 @@ def main() -> None:
             ("import floor (numpy + pyarrow)", min(i[0] for i in imp), max(i[1] for i in imp))
         )
         rows.append(("write floor (random tables, same writer)", min(write), float("nan")))
-        rows.append(
-            ("imusim verify (reference integrator)", min(v[0] for v in ver), max(v[1] for v in ver))
-        )
-        print(f"drive_1h.yaml at {args.rate:g} Hz: {epochs:,} epochs, best of {args.repeat}")
+        if ver:
+            rows.append(
+                ("imusim verify (reference integrator)", min(v[0] for v in ver),
+                 max(v[1] for v in ver))
+            )  # fmt: skip
+        grade = f", --imu {args.imu}" if args.imu else ""
+        print(f"drive_1h.yaml at {args.rate:g} Hz{grade}: {epochs:,} epochs, best of {args.repeat}")
         print(f"{'stage':<42} {'seconds':>8} {'epochs/s':>12} {'peak MiB':>9} {'/ floor':>8}")
         for name, sec, mem in rows:
             ratio = f"{sec / floor:8.2f}" if name.startswith("imusim generate") else " " * 8

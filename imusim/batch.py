@@ -37,6 +37,7 @@ the call, and :class:`DaskExecutor`, the workers of an existing ``dask.distribut
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 import shutil
@@ -126,6 +127,9 @@ class Executor:
         self.close()
 
 
+#: Most items per chunk of the local pool (see :meth:`LocalExecutor.map_unordered`).
+MAX_CHUNK = 64
+
 _TASK: tuple[Callable, Any] | None = None  # set before the pool forks: inherited, not pickled
 
 
@@ -161,7 +165,8 @@ class LocalExecutor(Executor):
 
     def map_unordered(self, fn, items, shared=None):
         global _TASK
-        items = list(items)
+        if not hasattr(items, "__len__"):
+            items = list(items)  # a range stays a range: a million runs need no list
         workers = min(self.workers, len(items))
         if workers <= 1:
             for item in items:
@@ -171,7 +176,9 @@ class LocalExecutor(Executor):
 
         from .interrupt import SignalGuard
 
-        chunk = self.chunksize or max(1, len(items) // (4 * workers))
+        # A few chunks per worker amortize the pickling; the cap keeps the results that a
+        # caller reducing in item order holds for a slow chunk few, whatever the item count.
+        chunk = self.chunksize or min(MAX_CHUNK, max(1, len(items) // (4 * workers)))
         with SignalGuard():
             # Set for the whole call: a worker that dies is replaced by a new fork, which must
             # find the task too.
@@ -231,16 +238,28 @@ class DaskExecutor(Executor):
     def map_unordered(self, fn, items, shared=None):
         from distributed import as_completed
 
-        items = list(items)
-        if not items:
-            return
+        items = iter(items)
         shared_f = self.client.scatter(shared, broadcast=True) if shared is not None else None
-        futures = self.client.map(_dask_task, items, fn=fn, shared=shared_f, pure=False)
+
+        def submit(item):
+            return self.client.submit(_dask_task, item, fn=fn, shared=shared_f, pure=False)
+
+        # A bounded number of tasks in flight, topped up as they finish: the scheduler and
+        # this process hold a few per worker, not one per run of a million-run analysis.
+        running = [submit(item) for item in itertools.islice(items, 4 * self.workers)]
+        if not running:
+            return
+        pending = as_completed(running, loop=self.client.loop)
         try:
-            for fut in as_completed(futures, loop=self.client.loop):
+            for fut in pending:
+                running.remove(fut)
                 yield fut.result()
+                for item in itertools.islice(items, 1):
+                    nxt = submit(item)
+                    running.append(nxt)
+                    pending.add(nxt)
         finally:
-            self.client.cancel(futures)
+            self.client.cancel(running)
 
     def close(self) -> None:
         if self._own:

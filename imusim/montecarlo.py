@@ -30,11 +30,12 @@ from . import errorstate as es
 from . import quaternion as quat
 from .streams import stream
 
-#: Most Monte Carlo runs.  The sample sigma of N runs is within +-1.96 / sqrt(2 (N - 1)) of the
-#: true one (95%): +-1.4% at 10,000, ten times finer than the 15% the model check needs, and
-#: about half an hour of a 10-minute 100 Hz profile on 2 cores.  A bound also keeps the list of
-#: run indices and the stacked errors (runs x report times x 9) small.
-MAX_RUNS = 10_000
+#: Most Monte Carlo runs.  The runs are reduced as they finish, so memory does not grow with
+#: their number; the bound is one of time.  The sample sigma of N runs is within
+#: +-1.96 / sqrt(2 (N - 1)) of the true one (95%): +-0.14% at a million, a hundred times finer
+#: than the 15% the model check needs, and a million 10 s runs at 100 Hz take about two hours
+#: on 2 cores.  More is a mistyped number.
+MAX_RUNS = 1_000_000
 #: Most IMU epochs in the analysed span: the ideal IMU of the span is held in memory, and each
 #: worker flies a copy (~1.5 kB per epoch and process: ~0.75 GB at this bound, 1.4 h at 100 Hz).
 MAX_ANALYSIS_EPOCHS = 500_000

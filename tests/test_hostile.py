@@ -78,9 +78,9 @@ def write_profile(folder: Path, text: str, name: str = "p.yaml") -> Path:
 @pytest.mark.parametrize(
     ("flag", "value", "needle"),
     [
-        ("--runs", "1000000000", "[2, 10000]"),
-        ("--runs", str(2**70), "[2, 10000]"),
-        ("--runs", "1", "[2, 10000]"),
+        ("--runs", "1000000000", "[2, 1000000]"),
+        ("--runs", str(2**70), "[2, 1000000]"),
+        ("--runs", "1", "[2, 1000000]"),
         ("--duration", "1e300", "864000"),
         ("--duration", "nan", "864000"),
         ("--duration", "-1", "864000"),

@@ -152,6 +152,28 @@ def test_analyze_cli_json_and_bad_input(tmp_path):
     assert isinstance(r.exception, SystemExit)  # an escaped exception would be kept here
 
 
+def test_analyze_takes_a_profile_as_generate_does(tmp_path):
+    """A shipped profile's name and standard input, as for imusim generate (same numbers)."""
+    import json
+
+    from click.testing import CliRunner
+
+    from imusim.cli import main
+
+    path = ROOT / "imusim" / "profiles" / "static.yaml"
+    args = ["--runs", "3", "--duration", "5", "--json"]
+    runner = CliRunner()
+    by_path = runner.invoke(main, ["analyze", "--profile", str(path), *args])
+    by_name = runner.invoke(main, ["analyze", "--profile", "static", *args])
+    by_stdin = runner.invoke(main, ["analyze", "--profile", "-", *args], input=path.read_text())
+    for r in (by_path, by_name, by_stdin):
+        assert r.exit_code == 0, r.output
+    assert json.loads(by_name.output) == json.loads(by_path.output)
+    assert json.loads(by_stdin.output)["north_m"] == json.loads(by_path.output)["north_m"]
+    r = runner.invoke(main, ["analyze", "--profile", "no-such-profile", *args])
+    assert r.exit_code == 2 and "shipped profiles are" in r.output
+
+
 def test_analyze_off_grid_span_constant_gravity_and_flags(tmp_path):
     import json
 

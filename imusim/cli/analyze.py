@@ -12,6 +12,7 @@ from .common import (
     _fail_flag,
     _json,
     _NonEmptyPath,
+    _profile_argument,
     _save_figure,
     main,
     progress,
@@ -24,7 +25,8 @@ from .common import (
     "profile_path",
     required=True,
     type=_NonEmptyPath(),
-    help="Motion profile (YAML).",
+    help="Motion profile: a YAML file, the name of a shipped profile (car, car.yaml), or - "
+    "to read it from standard input.",
 )
 @click.option("--runs", type=int, default=200, show_default=True, help="Monte Carlo runs.")
 @click.option(
@@ -53,7 +55,7 @@ def analyze(
     """Predicted (error-state model) against Monte Carlo sigma of free-inertial errors.
 
     The runs are reduced as they finish (running moments), so memory does not grow with --runs
-    (at most 10,000)."""
+    (at most 1,000,000)."""
     from ..montecarlo import MAX_ANALYSIS_EPOCHS, MAX_RUNS
     from ..segments import MAX_DURATION_S
 
@@ -61,8 +63,9 @@ def analyze(
         _fail_flag(
             "--runs",
             f"must be within [2, {MAX_RUNS}], got {runs}: a sample standard deviation needs at "
-            f"least 2 runs, and {MAX_RUNS} already give it to +-1.4% (95%), ten times finer than "
-            "the model check needs",
+            f"least 2 runs, and {MAX_RUNS:,} already give it to +-0.14% (95%), a hundred times "
+            "finer than the model check needs (a million 10 s runs take about two hours on 2 "
+            "cores)",
         )
     if not (math.isfinite(duration_s) and 0 < duration_s <= MAX_DURATION_S):
         _fail_flag(
@@ -88,14 +91,14 @@ def analyze(
 
     from ..batch import BatchError
     from ..montecarlo import analyze as run
-    from ..profile import ProfileError, load_profile
+    from ..profile import ProfileError
     from ..sensors.imu import GRADES
 
     if imu_grade is not None and imu_grade not in GRADES:
         _fail_flag("--imu", f"unknown grade '{imu_grade}'; known grades: {', '.join(GRADES)}")
     try:
-        profile = load_profile(profile_path)
-        span = min(duration_s, _profile_duration(profile, profile_path))
+        profile, source = _profile_argument(profile_path)
+        span = min(duration_s, _profile_duration(profile, source))
         epochs = math.floor(span * profile.imu_rate_hz + 1e-9) + 1
         if epochs > MAX_ANALYSIS_EPOCHS:
             _fail_flag(
@@ -116,7 +119,7 @@ def analyze(
                 grade=imu_grade,
                 seed=seed,
                 times=times,
-                source=str(profile_path),
+                source=source,
                 processes=jobs,
                 scheduler=scheduler,
                 progress=bar,

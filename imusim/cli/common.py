@@ -279,3 +279,30 @@ def _save_figure(fig, plot_path):
         fig.savefig(plot_path, dpi=100)
     except (OSError, ValueError, RuntimeError) as exc:
         _fail_flag("--plot", f"cannot save {plot_path}: {exc}")
+
+
+def _read_stdin_profile():
+    """The profile on standard input, read within the size limit (its name: ``stdin``)."""
+    from ..profile import MAX_PROFILE_BYTES, ProfileError, profile_from_text
+
+    data = sys.stdin.buffer.read(MAX_PROFILE_BYTES + 1)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProfileError(
+            "<stdin>", "", f"not UTF-8 text (byte {exc.start} cannot be decoded)"
+        ) from None
+    return profile_from_text(text, source="<stdin>", default_name="stdin")
+
+
+def _profile_argument(profile_path):
+    """The profile of ``--profile``: a file, a shipped profile's name, or ``-`` (stdin).
+
+    Returns the validated profile and its source (for messages and the manifest).
+    """
+    if profile_path == "-":
+        profile = _read_stdin_profile()
+        return profile, profile.source
+    from ..pipeline import resolve
+
+    return resolve(profile_path)

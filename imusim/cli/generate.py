@@ -8,7 +8,7 @@ import time
 
 import click
 
-from .common import _fail, _fail_flag, _json, _NonEmptyPath, main, progress
+from .common import _fail, _fail_flag, _json, _NonEmptyPath, _read_stdin_profile, main, progress
 
 
 @main.command()
@@ -178,20 +178,6 @@ def _echo_fit(path):
         from ..recorded import format_fit_report
 
         click.echo(format_fit_report(fit))
-
-
-def _read_stdin_profile():
-    """The profile on standard input, read within the size limit (its name: ``stdin``)."""
-    from ..profile import MAX_PROFILE_BYTES, ProfileError, profile_from_text
-
-    data = sys.stdin.buffer.read(MAX_PROFILE_BYTES + 1)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ProfileError(
-            "<stdin>", "", f"not UTF-8 text (byte {exc.start} cannot be decoded)"
-        ) from None
-    return profile_from_text(text, source="<stdin>", default_name="stdin")
 
 
 @main.command()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import errno
 import hashlib
+import io
 import json
 import logging
 import os
@@ -377,15 +378,50 @@ def _dumps(obj: Any, indent: int | None = 2) -> str:
     )
 
 
-def _sha256(path: Path, stop: threading.Event | None = None) -> str:
-    """The sha256 of a file's bytes; gives up (returns "") as soon as ``stop`` is set."""
+class _HashingFile(io.RawIOBase):
+    """A file opened for writing that hashes its bytes (sha256) as they are written.
+
+    Parquet is written front to back, never rewritten, so the digest of what went through
+    ``write`` is the file's: it is computed while the run is still computing, instead of by
+    reading the whole file again after it is closed.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "wb", buffering=0)  # noqa: SIM115 - closed by close()
+        self._h = hashlib.sha256()
+        self._pos = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        self._h.update(view)
+        done = 0
+        while done < len(view):  # a raw write may take only part of the bytes
+            done += self._f.write(view[done:])
+        self._pos += done
+        return done
+
+    def tell(self) -> int:
+        return self._pos
+
+    def close(self) -> None:
+        if not self.closed:
+            self._f.close()
+        super().close()
+
+    def hexdigest(self) -> str:
+        return self._h.hexdigest()
+
+
+def _sha256(path: Path) -> str:
+    """The sha256 of a file's bytes (what a reader checks against the manifest)."""
     h = hashlib.sha256()
     buf = bytearray(_HASH_BLOCK)
     view = memoryview(buf)
     with open(path, "rb", buffering=0) as f:
         while n := f.readinto(buf):
-            if stop is not None and stop.is_set():
-                return ""
             h.update(view[:n])
     return h.hexdigest()
 
@@ -474,7 +510,7 @@ class _TableWriter:
     # -- writer thread ------------------------------------------------------------------------
 
     def _run(self) -> None:
-        writer = None
+        writer = sink = None
         try:
             while True:
                 item = self._queue.get()
@@ -482,7 +518,8 @@ class _TableWriter:
                     break
                 table = self._table(item)
                 if writer is None:
-                    writer = pq.ParquetWriter(self.path, table.schema, **self._writer_options())
+                    sink = _HashingFile(self.path)
+                    writer = pq.ParquetWriter(sink, table.schema, **self._writer_options())
                 if table.num_rows:
                     # One row group per chunk, whatever pyarrow's default maximum row group.
                     writer.write_table(table, row_group_size=table.num_rows)
@@ -491,18 +528,20 @@ class _TableWriter:
             if writer is not None:
                 closing, writer = writer, None
                 closing.close()
+                sink.close()
                 if not self._abort.is_set():
-                    self.sha256 = _sha256(self.path, self._abort)
+                    self.sha256 = sink.hexdigest()
         except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
             if isinstance(exc, OSError):
                 exc = _write_error(exc, self.target, self.path.name)
             self.error = exc
             self._failures.append(exc)
-            if writer is not None:
-                try:
-                    writer.close()
-                except Exception:  # noqa: BLE001 - the first error is the one to report
-                    pass
+            for closable in (writer, sink):
+                if closable is not None:
+                    try:
+                        closable.close()
+                    except Exception:  # noqa: BLE001 - the first error is the one to report
+                        pass
         finally:
             # Nothing more will be taken: drop what is queued, so that the memory goes and a
             # caller waiting in put() gets room at once (it then sees the error or the end).

@@ -272,7 +272,7 @@ def test_failure_while_closing_or_hashing_does_not_hang(tmp_path, monkeypatch, w
     if where == "close":
         monkeypatch.setattr(pq, "ParquetWriter", _CloseFails)
     elif where == "hash":
-        monkeypatch.setattr(writer, "_sha256", _enospc)
+        monkeypatch.setattr(writer._HashingFile, "hexdigest", _enospc)
     else:
         real = Path.write_text
 
@@ -327,7 +327,8 @@ def test_abort_does_not_wait_for_a_busy_writer_with_a_full_queue(tmp_path, monke
 
 
 def test_cli_full_disk_is_one_paragraph(tmp_path, monkeypatch):
-    monkeypatch.setattr(writer, "_sha256", _enospc)
+    # The disk fills up under a table's file: the error comes back up through pyarrow.
+    monkeypatch.setattr(writer._HashingFile, "write", _enospc)
     out = tmp_path / "car"
     r = CliRunner().invoke(
         main, ["generate", "--profile", str(_profile("car")), "--out", str(out), "--rate", "10"]

@@ -8,19 +8,21 @@ Prints two tables.
    place of the current one, on the same dataset in the same run, alternating.
 2. **Convergence**: the worst horizontal and vertical position [m], velocity [m/s] and attitude
    [rad] error of ``imusim verify`` (the truth's ideal IMU flown back to the truth) against the
-   rate, for imusim's shipped profiles (car, aircraft, drive_1h, generated with ``imu="ideal"``)
-   and for the analytic one-hour drive of ``tests/analytic_drive.py`` (closed-form motion with
-   smooth sin^4 pulses, its IMU derived independently of imusim's generator, written through
-   the public writer).  Each cell is ``adaptive (quadratic)``: the reference integrator, and in
-   brackets the same data through the quadratic rebuild alone (the integrator before the
-   adaptive rebuild; ``mechanization._QUADRATIC_ONLY``), both in-process through the CLI's
-   ``verify``.
+   rate, for imusim's shipped profiles (car, aircraft, calibration, static, drive_1h, generated
+   with ``imu="ideal"``) and for the analytic one-hour drive of ``tests/analytic_drive.py``
+   (closed-form motion with smooth sin^4 pulses, its IMU derived independently of imusim's
+   generator, written through the public writer).  Each cell is ``adaptive (quadratic)``: the
+   reference integrator, and in brackets the same data through the quadratic rebuild alone (the
+   integrator before the adaptive rebuild; ``mechanization._QUADRATIC_ONLY``), both in-process
+   through the CLI's ``verify``.  The last column: the worst ratio of the two, and whether every
+   error is within the quadratic rebuild's plus the rounding allowance :data:`ROUNDING`.
 
 Usage: ``python benchmarks/integrator_convergence.py [--rates 10,50,100,200,400]
-[--profiles car,aircraft,drive_1h,analytic] [--repeat 3] [--baseline FILE] [--keep DIR]``.  The
-datasets (about 3 GB at all rates) go to a temporary folder unless ``--keep`` names one; the
-analytic drive at 400 Hz takes a few minutes to generate (extended precision).  Nothing here is
-asserted: the tests check correctness, this script reports.
+[--profiles car,aircraft,calibration,static,drive_1h,analytic] [--repeat 3] [--baseline FILE]
+[--keep DIR]`` (``--repeat 0`` skips the cost).  The datasets (about 3 GB at all rates) go to a
+temporary folder unless ``--keep`` names one; the analytic drive at 400 Hz takes a few minutes
+to generate (extended precision).  Nothing here is asserted: the tests check correctness, this
+script reports.
 """
 
 from __future__ import annotations
@@ -40,6 +42,13 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 KEYS = ("horizontal_m", "vertical_m", "velocity_mps", "attitude_rad")
+#: Rounding allowance of the no-loss column [m, m, m/s, rad]: half the float64 floor of a
+#: one-hour run (1e-8 m, 4e-8 m, 6e-11 m/s, 5e-14 rad; docs/design.md).  There the errors are
+#: rounding: the attitude's (a few 1e-15 rad) tilts the platform, and the Schuler loop turns a
+#: tilt e into e R of position (6e-9 m for 1e-15 rad) and e sqrt(g R) of velocity; cutting the
+#: same record into other windows moves one integrator by more than the allowance (drive_1h at
+#: 200 Hz, verify's row groups against one window: 1.1e-8 m, 1.8e-8 m, 3.2e-11 m/s).
+ROUNDING = dict(zip(KEYS, (5e-9, 2e-8, 3e-11, 2.5e-14), strict=True))
 
 #: Runs ``imusim verify DIR --json`` with the mechanization module from FILE (argv 1, 2).
 _CHILD = """
@@ -101,10 +110,16 @@ def _cell(new, old):
     return " / ".join(f"{new[k]:.1e} ({old[k]:.1e})" for k in KEYS)
 
 
+def _loss(new, old):
+    """The worst new / old ratio, and whether every error is within old + ROUNDING."""
+    worst = max(new[k] / old[k] for k in KEYS)
+    return f"{worst:.3f} {'yes' if all(new[k] <= old[k] + ROUNDING[k] for k in KEYS) else 'NO'}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", default="10,50,100,200,400")
-    ap.add_argument("--profiles", default="car,aircraft,drive_1h,analytic")
+    ap.add_argument("--profiles", default="car,aircraft,calibration,static,drive_1h,analytic")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline", type=Path, help="a previous imusim/mechanization.py to time")
     ap.add_argument("--keep", type=Path, help="folder for the datasets (kept; reused)")
@@ -126,29 +141,33 @@ def main() -> None:
         if args.baseline:
             variants.append(("baseline", args.baseline.resolve()))
         results = {label: [] for label, _ in variants}
-        for _ in range(args.repeat):  # alternate, so that load from others hits both alike
-            for label, module in variants:
-                cmd = [sys.executable, "-c", _CHILD, str(module), str(path)]
-                results[label].append(_run(cmd))
-        print(f"imusim verify drive_1h 100 Hz, fresh processes, best of {args.repeat}:\n")
-        print("| integrator | wall [s] | CPU [s] | peak RSS [MiB] |")
-        print("| --- | --- | --- | --- |")
-        for label, _ in variants:
-            runs = results[label]
-            wall = min(r[0] for r in runs)
-            cpu = min(r[1] for r in runs)
-            rss = max(r[2] for r in runs)
-            print(f"| {label} | {wall:.2f} | {cpu:.2f} | {rss:.0f} |", flush=True)
+        if args.repeat > 0:  # --repeat 0: the convergence table alone
+            for _ in range(args.repeat):  # alternate, so that load from others hits both alike
+                for label, module in variants:
+                    cmd = [sys.executable, "-c", _CHILD, str(module), str(path)]
+                    results[label].append(_run(cmd))
+            print(f"imusim verify drive_1h 100 Hz, fresh processes, best of {args.repeat}:\n")
+            print("| integrator | wall [s] | CPU [s] | peak RSS [MiB] |")
+            print("| --- | --- | --- | --- |")
+            for label, _ in variants:
+                runs = results[label]
+                wall = min(r[0] for r in runs)
+                cpu = min(r[1] for r in runs)
+                rss = max(r[2] for r in runs)
+                print(f"| {label} | {wall:.2f} | {cpu:.2f} | {rss:.0f} |", flush=True)
 
         print("\nWorst errors of imusim verify, adaptive rebuild (quadratic rebuild alone):")
-        print("horizontal [m] / vertical [m] / velocity [m/s] / attitude [rad]\n")
-        print("| profile | rate | errors |")
-        print("| --- | --- | --- |")
+        print("horizontal [m] / vertical [m] / velocity [m/s] / attitude [rad]; the worst ratio")
+        print("adaptive / quadratic, and whether every error is within the quadratic rebuild's")
+        print(f"plus the rounding allowance {tuple(ROUNDING.values())}\n")
+        print("| profile | rate | errors | worst ratio, no loss |")
+        print("| --- | --- | --- | --- |")
         for name in names:
             for rate in rates:
                 path = _dataset(name, rate, tmp)
                 new, old = _verify(path), _verify(path, quadratic=True)
-                print(f"| {name} | {rate:g} Hz | {_cell(new, old)} |", flush=True)
+                row = f"| {name} | {rate:g} Hz | {_cell(new, old)} | {_loss(new, old)} |"
+                print(row, flush=True)
                 if args.keep is None:
                     shutil.rmtree(path)
     finally:

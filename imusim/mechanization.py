@@ -19,11 +19,12 @@ increment exactly.  Three paths, per interval, axis and rate (f and w):
   of the rate): the intervals around it are rebuilt as two pieces, the quartics of the clean
   intervals on either side carried across, meeting at the kink time that the increments give,
   and pulled onto each interval's own samples and increment.  Error O(T^5) as well, from
-  carrying a quartic over at most eight intervals.
-* where neither holds (kinks closer than a few intervals, noisy data): the quadratic through the
-  two samples with the interval's mean, O(T^3), with the quartic's odd part in flux form (below)
-  where it is defined.  This is what the integrator used everywhere before, plus a correction
-  that keeps the first moments consistent.
+  carrying a quartic over at most eight intervals, where the model passes its test (below).
+* where neither holds (kinks closer than a few intervals or too close to tell apart at the
+  rate, rate jumps, noisy data): the quadratic through the two samples with the interval's
+  mean, O(T^3), with the quartic's odd part in flux form (below) where it is defined.  This is
+  the quadratic rebuild that the integrator used everywhere before, plus a correction that keeps
+  the first moments consistent.
 
 Kinks are found from the data alone, from the disagreement between samples and increments:
 each interval's quartic is tested on the samples at the far ends of its neighbours, which it
@@ -34,9 +35,9 @@ omega T ~ 1.2 (12 rad/s at 10 Hz).  A kink inside the three intervals spoils bot
 alike (ratios of 0.05 to 1).  Rates that the quadratic fits to rounding (1e-11 of their size)
 pass whatever the ratio.  A stretch of failures, widened by one interval on each side, is a
 kink run if it is at most 6 + 2 intervals long; its two-piece model is taken if it explains the
-run's increments 20 times better than either side's quartic alone, with the two sides meeting
-(their gap at the kink at most 0.05 of their gap across the interval) unless the kink falls on
-an epoch.
+run's increments 1 / 0.05^2 = 400 times better than either side's quartic alone, with the two
+sides meeting (their gap at the kink at most 0.05 of their gap across the interval), at an
+epoch as well.
 
 Why whole runs and not each interval on its own: the attitude and the position are driven by
 the intervals' first moments (int (1 - u) x du), and the quadratic's first-moment errors
@@ -46,6 +47,23 @@ is a difference of fluxes G_k - G_{k-1} at the epochs (the disagreement between 
 the two increments beside it); with that form wherever the quartic fails, the first moments
 still add up away from a kink, and the kink runs replace the rest.
 
+**No loss at kinks.**  The run test is strict because a wrong two-piece model is worse than the
+quadratic: with a model taken at 20 times better (the previous threshold), car.yaml at 20 Hz had
+C^2 kinks put one interval off (its rate is 0 before a segment start on an epoch and cubic after
+it; the sides' quartics carried over the run missed by more than the kink's position changes the
+misfit), an interval the quadratic rebuilds exactly got 1e-3 m/s^2 wrong, and the horizontal
+error was 16% above the quadratic rebuild's; and models whose sides did not meet were let
+through at epochs, which took rate jumps for kinks (1.6 times the quadratic rebuild's vertical
+error at 50 Hz).  Either change alone leaves a loss (the 400 alone: 2% on that vertical; sides
+that meet at epochs too, alone: car.yaml at 20 Hz 41% worse).  With both the adaptive rebuild is
+no worse than the quadratic rebuild on every shipped profile at 10-400 Hz, within a rounding
+allowance where both sit at the float64 floor (half the floor of an hour: 5e-9 m, 2e-8 m,
+3e-11 m/s, 2.5e-14 rad, less than cutting the same record into other windows moves either), and
+on the tests' kinked and low-rate cases (``tests/test_integrator_convergence.py``); on rates
+that jump (not continuous) it is within 1%.  The segment starts that imusim's manifests list are
+not used: the ramp ends inside segments are kinks too and are not listed, and foreign data have
+no such list, so the kinks are found from the data alone everywhere.
+
 **The body integrals.**  The rotation vector of the body relative to the interval's start obeys
 Bortz's equation; it is solved at 5 Gauss-Legendre nodes by Picard passes on its
 non-commutative part (the commutative part, the integral of the rate, is exact), and the rotated
@@ -54,15 +72,19 @@ force is summed at the same nodes.  The increments are honoured to rounding.
 **Measured** (worst epoch of ``imusim verify``, the ideal IMU flown back; the table over
 10-400 Hz is printed by ``benchmarks/integrator_convergence.py``).  At 100 Hz over the analytic
 hour of ``tests/analytic_drive.py`` (sin^4 acceleration and yaw-rate pulses, hills, roll; all
-rates C^3): 2.3e-8 m horizontal, 1.8e-8 m vertical, 3.1e-11 m/s, 4.8e-15 rad, where the
+rates C^3): 1.3e-8 m horizontal, 2.2e-8 m vertical, 3.7e-11 m/s, 4.0e-15 rad, where the
 quadratic rebuild alone gives 1.2e-4 m, 1.0e-5 m, 2.2e-7 m/s, 2.4e-11 rad.  drive_1h 1.1e-8 /
 1.1e-8 / 1.8e-11 / 2.2e-15, car 6.7e-9 / 2.8e-9 / 1.0e-12 / 1.5e-14, aircraft 1.8e-8 / 3.7e-9 /
-2.0e-11 / 4.1e-15.  The quadratic rebuild converges like T^4; the adaptive one like T^5 to T^7
-down to the float64 floor, which it reaches at 100 Hz.  The rate rebuilt by each path, largest
-error over its intervals relative to the largest rate (w; f), on the analytic drive at 100 Hz:
-centred quartic 3e-9; 2e-11 (98-99% of the intervals), kink runs 4e-9; 1e-10 (0.3-0.6%),
-fallback 3e-10; 6e-12 (the rest); at 10 Hz 5e-5; 1e-6, 6e-4; 7e-6 and 3e-5; 3e-7.  On rates
-with C^2 kinks every 3 s the kink runs reach 1e-7; 3e-11, the quadratic 3e-7; 6e-10 there.
+2.0e-11 / 4.2e-15.  At 10 Hz: analytic 1.2e-2 / 3.9e-3 / 1.4e-5 / 1.7e-9 (quadratic 1.2 /
+0.11 / 2.2e-3 / 2.4e-7), car 4.0e-7 / 9.4e-8 / 1.2e-9 / 8.9e-13 (1.4e-5 / 3.3e-5 / 3.7e-7 /
+1.1e-11), aircraft 2.4e-3 / 1.3e-4 / 3.0e-6 / 5.0e-10 (4.9e-2 / 2.3e-4 / 5.8e-5 / 1.2e-8).
+The quadratic rebuild converges like T^4; the adaptive one like T^5 to T^7 down to the float64
+floor, which it reaches at 100 Hz.  The rate rebuilt by each path, largest error over its
+intervals relative to the largest rate (w; f), on the analytic drive (10 minutes) at 100 Hz:
+centred quartic 3e-9; 2e-11 (99.5%; 97.9% of the intervals), kink runs 6e-10; 7e-12 (0.5%;
+0.2%), fallback 3e-9; 1e-11 (0.1%; 1.9%); at 10 Hz 5e-5; 1e-6 (95%), 3e-7; 1e-7 (1.1%; 1.3%)
+and 2e-5; 5e-7 (3.5%; 3.0%).  On rates with C^2 kinks every 3 s (100 Hz) the kink runs reach
+1e-8; 7e-12 and the fallback 6e-8; 7e-11, the quadratic 3e-7; 6e-10 there.
 
 The navigation core does not integrate the navigation-frame rotation step by step.  The seed's
 EOM (see :func:`navigation_rhs`) are the same equations as
@@ -150,9 +172,17 @@ def navigation_rhs(lat, alt, v_ned, q, f_b, w_b, gravity_constant=None):
 # polynomial evaluations are then operations on contiguous rows, three times faster.
 
 #: Kink threshold: a quartic passes where it predicts the two samples it was not fitted to at
-#: least 1 / _KAPPA times better than the interval's quadratic does; a kink run's model, where
-#: it explains the run 1 / _KAPPA times better than either side alone.
+#: least 1 / _KAPPA times better than the interval's quadratic does; the two sides of a kink
+#: run's model must meet at the kink to _KAPPA of their gap across the interval.
 _KAPPA = 0.05
+#: A kink run's model is taken where it explains the run's increments 1 / _KAPPA_RUN = 400
+#: times better than either side alone.  1 / _KAPPA (20) let through models that put a C^2
+#: kink one interval off, which the increments barely tell apart when the sides' quartics
+#: carried over the run miss by more than that (car.yaml at 20 Hz: a misfit ratio of 0.03,
+#: an interval the quadratic rebuilds exactly rebuilt 1e-3 m/s^2 wrong, the run's horizontal
+#: error 16% above the quadratic rebuild's).  The runs that the stricter test rejects go to the
+#: fallback (flux form), which loses nothing on the cases measured (the module's description).
+_KAPPA_RUN = _KAPPA**2
 
 
 def _cross3(a, b):
@@ -334,21 +364,22 @@ def _rebuild_runs(x, X, t, coef, runs, n):
         for o in range(L):
             K, D = _kink_misfit(PL[o], PR[o], m[o], l0[o] + l1[o])
             d = np.abs(K[:, None] - _polyval(D, grid))
-            # A kink, not a jump: the two sides must meet at tau (at the epochs the samples tie
-            # them anyway).
+            # A kink, not a jump: the two sides must meet at tau, at an epoch too (exempting
+            # the epochs let two-piece models of rate jumps through: 1.6 times the quadratic
+            # rebuild's vertical error at 50 Hz on the analytic drive with jumping roll rates).
             diff = pl[o] - pr[o]
             gap = np.abs(_polyval(diff, grid))
             sep = np.maximum(np.abs(diff[0]), np.abs(diff.sum(0)))[:, None]
-            d = np.where((gap <= _KAPPA * sep) | (grid == 0.0) | (grid == 1.0), d, np.inf)
+            d = np.where(gap <= _KAPPA * sep, d, np.inf)
             k = np.argmin(d, axis=1)
             total = np.abs(dl[:o]).sum(0) + np.abs(dr[o + 1 :]).sum(0) + d[np.arange(s), k]
             better = total < best
             best = np.where(better, total, best)
             at = np.where(better, o, at)
             tau = np.where(better, _TAU[k], tau)
-        # The model holds where it explains the run 1 / _KAPPA times better than either side
-        # carried over all of it.
-        good = best <= _KAPPA * np.minimum(np.abs(dl).sum(0), np.abs(dr).sum(0))
+        # The model holds where it explains the run 1 / _KAPPA_RUN times better than either
+        # side carried over all of it.
+        good = best <= _KAPPA_RUN * np.minimum(np.abs(dl).sum(0), np.abs(dr).sum(0))
         cols = np.arange(s)
         plk, prk = pl[at, :, cols].T, pr[at, :, cols].T  # (5, s): the kink interval's models
         K, D = _kink_misfit(PL[at, :, cols].T, PR[at, :, cols].T, m[at, cols],

@@ -922,8 +922,8 @@ def build_trajectory(profile, source: str = "<profile>") -> Trajectory:
             )
     traj = Trajectory(profile, b)
     traj.segment_starts = np.array(b.segment_starts)
-    #: Distance [m] in the start's tangent plane by which each waypoints leg ends from its
-    #: point, per segment path (empty without waypoints segments).
+    #: Distance [m, ECEF] between each waypoint and the truth at its arrival time, per segment
+    #: path (empty without waypoints segments); imusim.waypoints.fly_waypoints.
     traj.waypoint_misses = b.waypoint_misses
     #: Arrival time [s from the segment's start] of each waypoints leg, per segment path.
     traj.waypoint_arrivals = b.waypoint_arrivals

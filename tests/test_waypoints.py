@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from imusim import earth
 from imusim import mechanization as mech
 from imusim.inverse import body_rates, ideal_imu
 from imusim.messages import ProfileError
@@ -50,29 +51,80 @@ def test_round_trip(traj, rate):
     assert e["attitude_rad"] < 1e-10, e
 
 
-def _local(traj, t):
-    """Truth position in the start's tangent plane (north, east [m]) and height [m]."""
-    lat, lon, alt = traj.position(t)
-    R_M, R_N = earth.radii(np.array([traj.lat0]))
-    return (lat - traj.lat0) * R_M[0], (lon - traj.lon0) * R_N[0] * math.cos(traj.lat0), alt
+# WGS-84, written out here so that the checks do not lean on imusim.earth.
+_A = 6378137.0
+_F = 1.0 / 298.257223563
+_E2 = _F * (2.0 - _F)
+
+
+def _ecef(lat, lon, h):
+    """Geodetic latitude, longitude [rad] and height [m] to ECEF [m] (WGS-84)."""
+    n = _A / math.sqrt(1.0 - _E2 * math.sin(lat) ** 2)
+    return np.array(
+        [
+            (n + h) * math.cos(lat) * math.cos(lon),
+            (n + h) * math.cos(lat) * math.sin(lon),
+            (n * (1.0 - _E2) + h) * math.sin(lat),
+        ]
+    )
+
+
+def _geodetic(r):
+    """ECEF [m] to latitude, longitude [rad]: fixed point on lat = atan(z / (p (1 - e^2 N / (N
+    + h)))), which contracts by ~e^2 per pass."""
+    p = math.hypot(r[0], r[1])
+    lat = math.atan2(r[2], p * (1.0 - _E2))
+    for _ in range(60):
+        n = _A / math.sqrt(1.0 - _E2 * math.sin(lat) ** 2)
+        h = p / math.cos(lat) - n
+        lat = math.atan2(r[2], p * (1.0 - _E2 * n / (n + h)))
+    return lat, math.atan2(r[1], r[0])
+
+
+def _truth_ecef(traj, t):
+    lat, lon, alt = traj.position(np.array([t]))
+    return _ecef(float(lat[0]), float(lon[0]), float(alt[0]))
+
+
+def _tangent_points(traj, t0, points):
+    """ECEF [m] of local points: north_m, east_m along the axes of the tangent plane where the
+    truth is at t0, carried along the ellipsoid normal to the start's height plus up_m (the
+    height kept without up_m)."""
+    lat, lon, alt = (float(x[0]) for x in traj.position(np.array([t0])))
+    origin = _ecef(lat, lon, alt)
+    north = np.array(
+        [-math.sin(lat) * math.cos(lon), -math.sin(lat) * math.sin(lon), math.cos(lat)]
+    )
+    east = np.array([-math.sin(lon), math.cos(lon), 0.0])
+    out, h = [], alt
+    for p in points:
+        la, lo = _geodetic(origin + p["north_m"] * north + p["east_m"] * east)
+        h = alt + p["up_m"] if "up_m" in p else h
+        out.append(_ecef(la, lo, h))
+    return out
+
+
+def _misses(traj, t0, goals):
+    """Distance [m] between the truth at each leg's arrival time and its point (ECEF)."""
+    (arrivals,) = traj.waypoint_arrivals.values()
+    return [
+        float(np.linalg.norm(_truth_ecef(traj, t0 + t) - g))
+        for t, g in zip(arrivals, goals, strict=True)
+    ]
 
 
 def test_passes_through_the_points(traj):
-    """The legs end on the points: to float64 in the plane the builder flies in, and in the
-    truth to the flat-Earth approximation, d^2 (1 + tan|lat|) / R for excursions d from the
-    start (the east-west scale cos(lat) changes as the path moves north; 1.1 m at 1.9 km and
-    45 deg)."""
-    (misses,) = traj.waypoint_misses.values()
-    assert max(misses) < 1e-6
-    t = np.linspace(0.0, traj.duration, 200_001)
-    n, e, alt = _local(traj, t)
-    for p in POINTS:
-        d = np.hypot(n - p["north_m"], e - p["east_m"])
-        k = int(np.argmin(d))
-        r = np.max(np.hypot(n[: k + 1], e[: k + 1]))
-        # sample spacing (<= 20 m/s * 1.5 ms) plus the flat-Earth bound
-        assert d[k] < 0.03 + r**2 * (1 + math.tan(math.radians(45.0))) / 6.4e6, (p, d[k])
-    assert abs(alt[-1] - (INITIAL["alt_m"] + 5.0)) < 1e-6
+    """Local points are the points of the tangent plane at the segment's start: the truth is on
+    each at its arrival time to the rounding of the position (1e-9 m), where the flat plane the
+    legs are planned in would miss by d^2 (1 + tan|lat|) / R, 0.3 m at 1.5 km and 45 deg."""
+    misses = _misses(traj, 0.0, _tangent_points(traj, 0.0, POINTS))
+    assert max(misses) < 1e-7, misses
+    (recorded,) = traj.waypoint_misses.values()
+    assert max(recorded) < 1e-7
+    # The truth's own record agrees with the independent check to rounding.
+    assert np.allclose(recorded, misses, rtol=0.0, atol=3e-8)
+    _, _, alt = traj.position(np.array([traj.duration]))
+    assert abs(alt[0] - (INITIAL["alt_m"] + 5.0)) < 1e-6
 
 
 def test_limits_are_respected(traj):
@@ -126,15 +178,9 @@ def test_mixes_with_other_segments():
     ]
     points = [{"north_m": 600, "east_m": 400}, {"north_m": 900, "east_m": -200, "speed_mps": 14}]
     traj = _traj("car", points, before, after)
-    (misses,) = traj.waypoint_misses.values()
-    assert max(misses) < 1e-6
-    # The points are offsets from where the segment starts.
+    # The points are offsets from where the segment starts, in the tangent plane there.
     t0 = traj.segment_starts[2]
-    n0, e0, _ = _local(traj, np.array([t0]))
-    t = np.linspace(t0, traj.segment_starts[3], 100_001)
-    n, e, _ = _local(traj, t)
-    d = np.hypot(n - n0 - 900, e - e0 + 200)
-    assert d.min() < 0.3  # flat-Earth: d^2 (1 + tan|lat|) / R at ~1 km
+    assert max(_misses(traj, t0, _tangent_points(traj, t0, points))) < 1e-7
     c = ideal_imu(traj, traj.epoch_times(100))
     nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
     e = mech.navigation_errors(nav, c)
@@ -144,12 +190,73 @@ def test_mixes_with_other_segments():
 def test_geodetic_points():
     points = [
         {"lat_deg": 45.005, "lon_deg": 7.004, "speed_mps": 20},
-        {"lat_deg": 45.0, "lon_deg": 7.008},
+        {"lat_deg": 45.0, "lon_deg": 7.008, "alt_m": 305.0},
     ]
     traj = _traj("car", points)
-    lat, lon, _ = traj.position(np.linspace(0, traj.duration, 100_001))
-    d = np.hypot((lat - math.radians(45.0)) * 6.37e6, (lon - math.radians(7.008)) * 4.5e6)
-    assert d.min() < 0.5  # flat-Earth approximation at ~700 m: d^2 / R ~ 0.1 m
+    goals = [_ecef(math.radians(45.005), math.radians(7.004), INITIAL["alt_m"])]
+    goals.append(_ecef(math.radians(45.0), math.radians(7.008), 305.0))
+    assert max(_misses(traj, 0.0, goals)) < 1e-7
+
+
+def _offset(lat, lon, north, east):
+    """Latitude, longitude [rad] ``north``, ``east`` [m] from (lat, lon) on a sphere: any point
+    near there will do, the legs just need lengths and bearings that are known roughly."""
+    r = 6.371e6
+    return lat + north / r, lon + east / (r * math.cos(lat))
+
+
+@settings(
+    max_examples=24,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(
+    vehicle=st.sampled_from(["car", "aircraft"]),
+    lat_deg=st.floats(-85.0, 85.0),
+    lon_deg=st.floats(-180.0, 180.0),
+    legs=st.lists(
+        st.tuples(
+            st.floats(1500.0, 8000.0),  # length [m]
+            st.floats(-math.pi, math.pi),  # bearing [rad]
+            st.floats(-40.0, 40.0),  # height change [m]
+            st.sampled_from([None, 8.0, 15.0, 25.0]),  # speed at the point [m/s]
+        ),
+        min_size=1,
+        max_size=3,
+    ),
+    speed=st.floats(8.0, 25.0),
+)
+def test_geodetic_points_are_reached_exactly(vehicle, lat_deg, lon_deg, legs, speed):
+    """At any latitude, across the antimeridian, for legs of several km: the truth (integrated
+    on the ellipsoid) is on every lat/lon/alt point at its arrival time, to 1e-7 m, checked
+    against an independent WGS-84 geodetic-to-ECEF conversion."""
+    lat, lon, h = math.radians(lat_deg), math.radians(lon_deg), 200.0
+    points, goals = [], []
+    for length, bearing, dh, v in legs:
+        lat, lon = _offset(lat, lon, length * math.cos(bearing), length * math.sin(bearing))
+        h += dh
+        lon_deg_wrapped = math.degrees(math.remainder(lon, 2.0 * math.pi))
+        p = {"lat_deg": math.degrees(lat), "lon_deg": lon_deg_wrapped, "alt_m": h}
+        if v is not None:
+            p["speed_mps"] = v
+        points.append(p)
+        goals.append(_ecef(math.radians(p["lat_deg"]), math.radians(p["lon_deg"]), h))
+    d = {
+        "vehicle": vehicle,
+        "imu_rate_hz": 100,
+        "initial": {
+            "lat_deg": lat_deg,
+            "lon_deg": lon_deg,
+            "alt_m": 200.0,
+            "heading_deg": 0.0,
+            "speed_mps": speed,
+        },
+        "segments": [{"waypoints": {"points": points, "climb_angle_deg": 5.0}}],
+    }
+    traj = build_trajectory(profile_from_dict(d))
+    misses = _misses(traj, 0.0, goals)
+    assert max(misses) < 1e-7, misses
 
 
 @pytest.mark.parametrize(
@@ -163,8 +270,13 @@ def test_geodetic_points():
         ),
         ([{"north_m": 10, "east_m": 5}], "the vehicle is stopped when this leg starts"),
         (
-            [{"north_m": 30, "east_m": 0, "speed_mps": 20}],
-            "segments[0].waypoints.points[0]: the point cannot be reached within the limits",
+            # 30 m ahead is too short to stop from 20 m/s (a point behind the vehicle is reached
+            # by turning round: turns are not limited to 180 deg).
+            [
+                {"north_m": 400, "east_m": 70, "speed_mps": 20},
+                {"north_m": 430, "east_m": 75, "speed_mps": 0},
+            ],
+            "segments[0].waypoints.points[1]: the point cannot be reached within the limits",
         ),
     ],
 )
@@ -209,8 +321,9 @@ def test_arrival_times():
     traj = build_trajectory(profile_from_dict(d))
     (arrivals,) = traj.waypoint_arrivals.values()
     assert abs(arrivals[0] - 60.0) < 1e-6 and abs(arrivals[1] - 120.0) < 1e-6
-    (misses,) = traj.waypoint_misses.values()
-    assert max(misses) < 1e-6
+    t0 = traj.segment_starts[1]
+    pts = d["segments"][1]["waypoints"]["points"]
+    assert max(_misses(traj, t0, _tangent_points(traj, t0, pts))) < 1e-7
     c = ideal_imu(traj, traj.epoch_times(100))
     e = mech.navigation_errors(mech.integrate(c, {k: v[0] for k, v in c.items()}), c)
     assert e["horizontal_m"].max() < 1e-4 and e["attitude_rad"].max() < 1e-10
@@ -224,3 +337,17 @@ def test_arrival_times():
     both = [{"north_m": 800, "east_m": 50, "time_s": 5, "speed_mps": 3}]
     with pytest.raises(ProfileError, match="give speed_mps or time_s"):
         _traj("car", both)
+
+
+def test_a_point_straight_behind():
+    """Back to the start after 1.5 km north: the shorter way round flips between left and right
+    at every step of the heading iteration (the turn's own offset moves the aim across 180
+    deg), so the turn is taken unwrapped, a little past 180 deg, and the point is met."""
+    points = [
+        {"north_m": 1500, "east_m": 0, "speed_mps": 15},
+        {"north_m": 0, "east_m": 0},
+    ]
+    traj = _traj("car", points)
+    assert max(_misses(traj, 0.0, _tangent_points(traj, 0.0, points))) < 1e-7
+    idx, tau = traj._locate(np.linspace(0.0, traj.duration, 20_001))
+    assert np.max(np.abs(traj._s(idx, tau) * traj._psi(idx, tau, 1))) <= 2.0 * (1 + 1e-9)

@@ -9,16 +9,19 @@ Prints two tables.
 2. **Convergence**: the worst horizontal and vertical position [m], velocity [m/s] and attitude
    [rad] error of ``imusim verify`` (the truth's ideal IMU flown back to the truth) against the
    rate, for imusim's shipped profiles (car, aircraft, calibration, static, drive_1h, generated
-   with ``imu="ideal"``) and for the analytic one-hour drive of ``tests/analytic_drive.py``
+   with ``imu="ideal"``), for the analytic one-hour drive of ``tests/analytic_drive.py``
    (closed-form motion with smooth sin^4 pulses, its IMU derived independently of imusim's
-   generator, written through the public writer).  Each cell is ``adaptive (quadratic)``: the
+   generator, written through the public writer) and for the same drive with roll rates that
+   jump (``analytic_jumps``: sin roll pulses, rates that are not continuous, as foreign data
+   can have).  Each cell is ``adaptive (quadratic)``: the
    reference integrator, and in brackets the same data through the quadratic rebuild alone (the
    integrator before the adaptive rebuild; ``mechanization._QUADRATIC_ONLY``), both in-process
    through the CLI's ``verify``.  The last column: the worst ratio of the two, and whether every
    error is within the quadratic rebuild's plus the rounding allowance :data:`ROUNDING`.
 
 Usage: ``python benchmarks/integrator_convergence.py [--rates 10,50,100,200,400]
-[--profiles car,aircraft,calibration,static,drive_1h,analytic] [--repeat 3] [--baseline FILE]
+[--profiles car,aircraft,calibration,static,drive_1h,analytic,analytic_jumps] [--repeat 3]
+[--baseline FILE]
 [--keep DIR]`` (``--repeat 0`` skips the cost).  The datasets (about 3 GB at all rates) go to a
 temporary folder unless ``--keep`` names one; the analytic drive at 400 Hz takes a few minutes
 to generate (extended precision).  Nothing here is asserted: the tests check correctness, this
@@ -85,10 +88,10 @@ def _dataset(name, rate, tmp):
     out = tmp / f"{name}_{rate:g}"
     if (out / "manifest.json").exists():
         return out
-    if name == "analytic":
+    if name in ("analytic", "analytic_jumps"):
         from analytic_drive import AnalyticDrive
 
-        return AnalyticDrive(3600.0).write(out, rate)
+        return AnalyticDrive(3600.0, roll_power=5 if name == "analytic" else 1).write(out, rate)
     import imusim
 
     profile = ROOT / "imusim" / "profiles" / f"{name}.yaml"
@@ -119,7 +122,9 @@ def _loss(new, old):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", default="10,50,100,200,400")
-    ap.add_argument("--profiles", default="car,aircraft,calibration,static,drive_1h,analytic")
+    ap.add_argument(
+        "--profiles", default="car,aircraft,calibration,static,drive_1h,analytic,analytic_jumps"
+    )
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline", type=Path, help="a previous imusim/mechanization.py to time")
     ap.add_argument("--keep", type=Path, help="folder for the datasets (kept; reused)")

@@ -10,7 +10,7 @@ Two integrators share one navigation core:
   coning and sculling corrections with the exact constant-rate rotation terms.
 
 **The rebuild.**  Every interval's polynomial keeps the interval's two samples and its
-increment exactly.  Three paths, per interval, axis and rate (f and w):
+increment exactly.  Four paths, per interval, axis and rate (f and w):
 
 * smooth rates: the quartic that also honours the two neighbouring increments (intervals k - 1,
   k, k + 1).  Rate error O(T^5 x^(5)); the navigation errors converge like T^5 to T^7
@@ -20,11 +20,13 @@ increment exactly.  Three paths, per interval, axis and rate (f and w):
   intervals on either side carried across, meeting at the kink time that the increments give,
   and pulled onto each interval's own samples and increment.  Error O(T^5) as well, from
   carrying a quartic over at most eight intervals, where the model passes its test (below).
-* where neither holds (kinks closer than a few intervals or too close to tell apart at the
-  rate, rate jumps, noisy data): the quadratic through the two samples with the interval's
-  mean, O(T^3), with the quartic's odd part in flux form (below) where it is defined.  This is
-  the quadratic rebuild that the integrator used everywhere before, plus a correction that keeps
-  the first moments consistent.
+* a rate jump (a rate that is not continuous, as foreign data can have: a kink run whose two
+  sides do not meet anywhere in it, below): the run's intervals get the quadratic through the
+  two samples with the interval's mean, O(T^3), and nothing else, on all six rates.  This is
+  exactly the quadratic rebuild that the integrator used everywhere before.
+* where none of these holds (kinks closer than a few intervals or too close to tell apart at
+  the rate, noisy data): that quadratic with the quartic's odd part in flux form (below) where
+  it is defined, a correction that keeps the first moments consistent.
 
 Kinks are found from the data alone, from the disagreement between samples and increments:
 each interval's quartic is tested on the samples at the far ends of its neighbours, which it
@@ -37,7 +39,8 @@ pass whatever the ratio.  A stretch of failures, widened by one interval on each
 kink run if it is at most 6 + 2 intervals long; its two-piece model is taken if it explains the
 run's increments 1 / 0.05^2 = 400 times better than either side's quartic alone, with the two
 sides meeting (their gap at the kink at most 0.05 of their gap across the interval), at an
-epoch as well.
+epoch as well.  A run whose model fails and whose sides stay more than 0.5 of their gap across
+the interval apart everywhere in it (and by more than the rate's rounding) holds a jump.
 
 Why whole runs and not each interval on its own: the attitude and the position are driven by
 the intervals' first moments (int (1 - u) x du), and the quadratic's first-moment errors
@@ -59,10 +62,41 @@ that meet at epochs too, alone: car.yaml at 20 Hz 41% worse).  With both the ada
 no worse than the quadratic rebuild on every shipped profile at 10-400 Hz, within a rounding
 allowance where both sit at the float64 floor (half the floor of an hour: 5e-9 m, 2e-8 m,
 3e-11 m/s, 2.5e-14 rad, less than cutting the same record into other windows moves either), and
-on the tests' kinked and low-rate cases (``tests/test_integrator_convergence.py``); on rates
-that jump (not continuous) it is within 1%.  The segment starts that imusim's manifests list are
+on the tests' kinked and low-rate cases (``tests/test_integrator_convergence.py``).  The
+segment starts that imusim's manifests list are
 not used: the ramp ends inside segments are kinks too and are not listed, and foreign data have
 no such list, so the kinks are found from the data alone everywhere.
+
+**No loss at jumps.**  Rates that jump got the flux-form fallback before: the runs around a jump
+fail (their sides do not meet), and the flux at the epochs beside a jump is the jump's size, so
+its odd part, which the quadratic rebuild does not have, moved the jump intervals' first moments
+away from the truth (11% more first-moment error on the jumping roll rate of the analytic drive
+with sin roll pulses at 100 Hz; +0.4% attitude error against the quadratic rebuild there, +0.6%
+vertical at 10 Hz).  The quadratic alone on the jumping axis removes that loss at 100 Hz but
+leaves up to 0.6% at 10-50 Hz and 0.05% at 200 Hz: a jump in one rate comes with kinks in the
+others at the same instant (a roll-rate jump turns the specific force), and the quadratic
+rebuild's errors in the coupled rates there partly cancel its error in the jumping one, so that
+rebuilding them better (the two-piece models, 6 to 3000 times smaller first-moment errors there)
+loses that cancellation.  With all six rates rebuilt by the quadratic in the jump's run, the
+analytic drive with jumps (10 minutes) is at 10 and 100 Hz below the quadratic rebuild in every
+error (by 0.01% to 0.36%), at 200 Hz within 0.001%, at 50 Hz within 0.016% and at 20 Hz within
+0.16%.  That remainder is not at the jumps: with the intervals around every breakpoint of the
+drive (known, not detected) given the quadratic it is still 0.07% at 20 Hz, 0.014% at 50 Hz and
+0.001% at 200 Hz.  It is the quadratic rebuild's own error on the smooth intervals between the
+jumps, which the quartic removes and which at the worst epoch partly cancels the jumps' error or
+adds to it, depending on the record: rebuilding the smooth intervals as 2 adaptive - quadratic
+(the quadratic's error mirrored) doubles the difference from the quadratic rebuild in every
+error at 20 to 200 Hz (ratio 1.92 to 2.01 wherever the difference is above the rounding
+allowance), and on the first 100 to 400 s of the 20 Hz record every error is below the quadratic
+rebuild's.  No rebuild more accurate than the quadratic between the jumps can be held to the
+quadratic rebuild's worst error exactly.  Jump runs longer than 6 + 2 intervals (two jumps
+within a few intervals) are not found and keep the flux-form fallback (24 of 252 jumps at 20 Hz,
+4 at 100 Hz): about half of the 20 Hz remainder.  Over the hour of
+``benchmarks/integrator_convergence.py`` (``analytic_jumps``, flown by verify in row groups) the
+largest excess over the quadratic rebuild is 0.47% at 10 Hz, 0.075% at 50 Hz, 0.0034% at 100 Hz
+and at most 0.0003% at 200 and 400 Hz (the previous version: 0.89%, 0.072%, 0.069%, 0.009%,
+0.10%); with the intervals around every breakpoint given the quadratic it would be 0.33%,
+0.004%, 0.002%: at 50 Hz the jumps that are not found make nearly all of it.
 
 **The body integrals.**  The rotation vector of the body relative to the interval's start obeys
 Bortz's equation; it is solved at 5 Gauss-Legendre nodes by Picard passes on its
@@ -183,6 +217,15 @@ _KAPPA = 0.05
 #: error 16% above the quadratic rebuild's).  The runs that the stricter test rejects go to the
 #: fallback (flux form), which loses nothing on the cases measured (the module's description).
 _KAPPA_RUN = _KAPPA**2
+#: Rate jumps: a kink run whose model fails and whose two sides come no closer anywhere in the
+#: run than this fraction of their gap across the interval holds a jump, not a kink.  The sides
+#: of a kink cross: their least gap ratio is below 0.3 in every rejected run of car and
+#: aircraft at 10 and 20 Hz and of the analytic drive, smooth (25, 100 Hz) and kinked (20, 50,
+#: 100 Hz), none of which has a run taken for a jump.  Those of a jump J differ by about J
+#: everywhere: the ratio is 0.9 to 1 at 100 and 200 Hz, at 20 Hz as well but for 15 of 222 runs
+#: (0.2 to 0.9, a jump next to a steep slope), above one half wherever J exceeds about three
+#: times the change of the sides' difference over the interval.
+_JUMP_GAP = 0.5
 
 
 def _cross3(a, b):
@@ -328,11 +371,12 @@ def _rebuild_runs(x, X, t, coef, runs, n):
     """The two-piece rate model of each kink run (see :func:`_rate_polynomials`).
 
     Returns the interval polynomials (axis, interval, coef (5, s)) and the kink intervals'
-    pieces (axis, interval, tau, left (5, s), right (5, s)) of the runs whose model holds, for
-    the block's intervals 0 .. n - 1.
+    pieces (axis, interval, tau, left (5, s), right (5, s)) of the runs whose model holds, and
+    the flags (n,) of the block's intervals 0 .. n - 1 that lie in a run holding a rate jump.
     """
     C, off = _CONTEXT, _CONTEXT + 2  # the end sample of block interval i is column i + off
     polys, pieces = [], []
+    jumps = np.zeros(n, bool)
     ax_all, a_all, L_all = runs
     div = np.arange(1.0, 6.0)[None, :, None]
     for L in np.unique(L_all):
@@ -361,6 +405,7 @@ def _rebuild_runs(x, X, t, coef, runs, n):
         # right; the best (o, tau) on a grid, for the least summed misfit.
         grid = np.broadcast_to(_TAU, (s, _TAU.size))
         best, at, tau = np.full(s, np.inf), np.zeros(s, int), np.zeros(s)
+        closest, apart = np.full(s, np.inf), np.full(s, np.inf)  # the sides' least gap, / sep
         for o in range(L):
             K, D = _kink_misfit(PL[o], PR[o], m[o], l0[o] + l1[o])
             d = np.abs(K[:, None] - _polyval(D, grid))
@@ -371,6 +416,9 @@ def _rebuild_runs(x, X, t, coef, runs, n):
             gap = np.abs(_polyval(diff, grid))
             sep = np.maximum(np.abs(diff[0]), np.abs(diff.sum(0)))[:, None]
             d = np.where(gap <= _KAPPA * sep, d, np.inf)
+            closest = np.fmin(closest, gap.min(1))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                apart = np.fmin(apart, (gap / sep).min(1))
             k = np.argmin(d, axis=1)
             total = np.abs(dl[:o]).sum(0) + np.abs(dr[o + 1 :]).sum(0) + d[np.arange(s), k]
             better = total < best
@@ -400,6 +448,11 @@ def _rebuild_runs(x, X, t, coef, runs, n):
         sep = np.maximum(np.abs(diff[0]), np.abs(diff.sum(0)))
         tau = np.where(root & (gap <= _KAPPA * sep), refined, tau)
         delta = K - _polyval(D, tau)
+        # A jump: the sides stay apart across the whole run, by more than the rate's rounding.
+        size = np.maximum(np.abs(xs).max(0), np.abs(xe).max(0))
+        jump = ~good & (apart > _JUMP_GAP) & (closest > _FLOOR * size)
+        inside = j[:, jump]
+        jumps[inside[(inside >= 0) & (inside < n)]] = True
         for o in range(L):
             inside = good & (j[o] >= 0) & (j[o] < n)
             side = inside & (o != at)
@@ -414,7 +467,7 @@ def _rebuild_runs(x, X, t, coef, runs, n):
                 q[1] = l1[o, k] - l0[o, k] + 6.0 * delta[k]
                 q[2] = -6.0 * delta[k]
                 pieces.append((ax[k], j[o, k], tau[k], plk[:, k] + q, prk[:, k] + q))
-    return polys, pieces
+    return polys, pieces, jumps
 
 
 def _corrections(p, xs, xe, m):
@@ -429,6 +482,17 @@ def _corrections(p, xs, xe, m):
     out[1] = l1 - l0 + 6.0 * delta
     out[2] = -6.0 * delta
     return out
+
+
+def _quadratic(x, X, t):
+    """The quadratic rebuild (coefficients (3, 5, n), u^3 and u^4 zero) of the block's
+    intervals: the two samples and the mean; arguments as for :func:`_rate_polynomials`."""
+    i = np.arange(len(t) - 2 * _CONTEXT - 3) + _CONTEXT + 2
+    T = t[i] - t[i - 1]
+    xa, xb = x[:, i - 1], x[:, i]
+    alpha = 6.0 * (X[:, i] / T - 0.5 * (xa + xb))
+    z = np.zeros_like(alpha)
+    return np.stack([xa, xb - xa + alpha, -alpha, z, z], axis=1)
 
 
 def _rate_polynomials(x, X, t):
@@ -452,6 +516,9 @@ def _rate_polynomials(x, X, t):
     pieces : tuple or None
         (axis, interval, tau, left, right) of the intervals that hold a kink: the rate is the
         polynomial ``left`` (5, s) before u = tau and ``right`` after it.
+    jumps : ndarray (n,) of bool
+        The intervals of the kink runs that hold a rate jump on some axis (see
+        :func:`_reference_body`).
     """
     C = _CONTEXT
     n = len(t) - 2 * C - 3
@@ -467,8 +534,7 @@ def _rate_polynomials(x, X, t):
     ln = 1.0 + lengths[i + 1] / T  # u at the next interval's end
     stencil = (X[:, i - 1], lp, 0.0, X[:, i + 1], 1.0, ln, x[:, i - 2], lp, x[:, i + 1], ln)
     if _QUADRATIC_ONLY:
-        z = np.zeros_like(alpha)
-        return np.stack([q[0], q[1], q[2], z, z], axis=1)[:, :, C : C + n], None
+        return _quadratic(x, X, t), None, np.zeros(n, bool)
     b, c, ok, _, e2 = _quartic_fit(q, T, stencil)
     # Rates the quadratic fits to rounding (constant ones) are clean whatever the test says.
     scale = np.max(np.maximum(np.abs(xa), np.abs(xb)), axis=0)
@@ -492,14 +558,22 @@ def _rate_polynomials(x, X, t):
     coef = np.where(np.isnan(coef), 0.0, coef)
     runs = _kink_runs(~clean, n)
     out = coef[:, :, C : C + n].copy()
-    pieces = None
+    pieces, jumps = None, np.zeros(n, bool)
     if runs[0].size:
-        polys, found = _rebuild_runs(x, X, t, coef, runs, n)
+        polys, found, jumps = _rebuild_runs(x, X, t, coef, runs, n)
         for ax, k, p in polys:
             out[ax, :, k] = p.T
         if found:
             pieces = tuple(np.concatenate(z, axis=-1) for z in zip(*found, strict=True))
-    return out, pieces
+    return out, pieces, jumps
+
+
+def _without(pieces, drop):
+    """The kink pieces of the intervals not flagged in ``drop`` (n,), or None."""
+    if pieces is None:
+        return None
+    keep = ~drop[pieces[1]]
+    return tuple(z[..., keep] for z in pieces) if keep.any() else None
 
 
 def _rate_at_nodes(coef, pieces):
@@ -860,8 +934,19 @@ def _reference_body(rows, first, count, row0):
             dv[:, k] = dth[:, k] = np.nan  # row 0's increment covers nothing
         own = slice(_BEHIND, _BEHIND + m)
         T = np.diff(t)[_BEHIND - 1 : _BEHIND - 1 + m]
-        cw, pw = _rate_polynomials(w, dth, t)
-        cf, pf = _rate_polynomials(f, dv, t)
+        cw, pw, jw = _rate_polynomials(w, dth, t)
+        cf, pf, jf = _rate_polynomials(f, dv, t)
+        # Around a rate jump on any axis of either rate, all six rates get the quadratic
+        # rebuild: a jump in one comes with kinks in the others at the same instant (a jump in
+        # the roll rate turns the specific force), and the quadratic rebuild's errors there
+        # partly cancel one another.  The jumping axis alone rebuilt so left the analytic
+        # drive with jumps 0.05% (200 Hz) to 0.6% (20 Hz) above the quadratic rebuild's
+        # vertical error; all six, within 0.001% at 200 Hz and below it at 10 and 100 Hz.
+        jump = jw | jf
+        if jump.any():
+            cw[:, :, jump] = _quadratic(w, dth, t)[:, :, jump]
+            cf[:, :, jump] = _quadratic(f, dv, t)[:, :, jump]
+            pw, pf = _without(pw, jump), _without(pf, jump)
         w_nodes, w_int, _ = _rate_at_nodes(cw, pw)
         f_nodes, _, f_moment = _rate_at_nodes(cf, pf)
         body = _polynomial_body(T, w_nodes, T * w_int, f_nodes, f_moment, dth[:, own], dv[:, own])

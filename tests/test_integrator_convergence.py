@@ -177,20 +177,19 @@ def test_no_loss_where_the_rates_are_not_smooth(name, rate, monkeypatch):
     imusim's ramps (C^1 and C^2 rates, kinks at segment starts and inside segments, many on
     epochs), the analytic drive with C^2 roll rates ("kinked", a kink at every bump's edge, 3
     per 10 s) and with roll rates that jump ("jumps": the rates are not continuous, every
-    polynomial rebuild is poor there).  No error above the quadratic rebuild's plus the
-    rounding allowance (car at 200 Hz: both at the floor, within 3e-14 m); with jumps, no
-    error more than 1% above it (measured: +0.4% on the attitude, the others 0.02-0.2% below).
-    Below 100 Hz one error at least ten times smaller (measured: 0.002 to 0.04 times).
+    polynomial rebuild is poor there, and the intervals around each jump get the quadratic
+    rebuild on all six rates).  No error above the quadratic rebuild's plus the rounding
+    allowance (car at 200 Hz: both at the floor, within 3e-14 m; jumps at 100 Hz: 0.01% to
+    0.02% below it, where the flux-form fallback at the jumps was 0.4% above it on the
+    attitude).  Below 100 Hz one error at least ten times smaller (measured: 0.002 to 0.04
+    times).
     """
     c = _no_loss_case(name, rate)
     new = _errors(c)
     old = _errors(c, quadratic=True, monkeypatch=monkeypatch)
     ratios = dict(zip(KEYS, (new[k] / old[k] for k in KEYS), strict=True))
-    if name == "jumps":
-        assert max(ratios.values()) < 1.01, ratios
-    else:
-        for k in KEYS:
-            assert new[k] <= old[k] + ROUNDING[k], (k, new[k], old[k])
+    for k in KEYS:
+        assert new[k] <= old[k] + ROUNDING[k], (k, new[k], old[k])
     if rate < 100.0:
         assert min(ratios.values()) < 0.1, ratios
 
@@ -219,3 +218,32 @@ def test_streamed_windows_join_seamlessly_across_kinks():
     assert np.max(np.abs(alt - whole.alt)) < 1e-8
     assert np.max(np.abs(v - whole.v_ned)) < 1e-11
     assert np.max(np.abs(q - whole.q)) < 1e-14
+
+
+def _jump_flags(c):
+    """The intervals that the reference rebuild takes for rate jumps, over a whole record."""
+    rows = mech._rows(c)
+    n = len(rows[0]) - 1
+    t, f, w, dv, dth = (mech._stencil_rows(a, 1, n) for a in rows)
+    dv[:, mech._BEHIND - 1] = dth[:, mech._BEHIND - 1] = np.nan  # row 0 ends no interval
+    jw = mech._rate_polynomials(w, dth, t)[2]
+    jf = mech._rate_polynomials(f, dv, t)[2]
+    return jw | jf, t[mech._CONTEXT + 2 : mech._CONTEXT + 2 + n]
+
+
+def test_rate_jumps_are_told_from_kinks():
+    """The jump detector: on roll rates that jump (sin pulses, 120 s at 100 Hz) it finds the
+    jumps (measured: 42 of 44; two within a few intervals of each other make a run too long to
+    be one), and it takes no kink for a jump (sin^4 roll pulses: C^2 kinks at the same
+    instants)."""
+    d = AnalyticDrive(120.0, roll_power=1, precise=False)
+    flags, t_end = _jump_flags(d.window(d.epochs(100.0)))
+    bp = d.breakpoints
+    f_minus, w_minus = d.rates(bp - 1e-9)
+    f_plus, w_plus = d.rates(bp + 1e-9)
+    jumps = bp[np.abs(np.asarray(w_plus - w_minus, float)[:, 0]) > 1e-4]
+    found = flags[np.searchsorted(t_end, jumps)]
+    assert found.mean() > 0.9, (found.sum(), found.size)
+    d = AnalyticDrive(120.0, roll_power=4, precise=False)
+    for rate in (20.0, 100.0):
+        assert not _jump_flags(d.window(d.epochs(rate)))[0].any()

@@ -236,29 +236,34 @@ def ideal_imu(traj, t, include_first_interval=False):
     return cols
 
 
-#: Epochs evaluated at a time inside a window: each step of the evaluation then works on
-#: arrays of tens of kB, which stay in the core's cache (measured: a 40,000-epoch window at
-#: 1 kHz takes 32% less CPU in blocks of 5,000 than in one piece; smaller blocks lose again to
-#: numpy's per-call cost).  Every row is computed on its own, so the numbers do not depend on it.
+#: Epochs evaluated at a time inside a window when one thread computes the truth: each step
+#: of the evaluation then works on arrays of tens of kB, which stay in the core's cache
+#: (measured: a 40,000-epoch window at 1 kHz takes 25-32% less CPU in blocks of 5,000).  When
+#: several threads compute windows side by side, the smaller steps cost more than they save: each
+#: numpy call takes the GIL once, and threads that hand it back and forth ten times as often wait
+#: for each other (drive_1h at 1 kHz on 2 cores: 6.9 s in blocks, 5.8 s in whole windows).
+#: Every row is computed on its own, so the numbers do not depend on the blocks.
 BLOCK_EPOCHS = 5000
 
 
-def truth_window(traj, rate_hz, k0, k1):
+def truth_window(traj, rate_hz, k0, k1, block_epochs=None):
     """Truth and ideal IMU for epochs k0 <= k < k1 at ``rate_hz``, evaluated on their own.
 
     The increments of row k0 cover (t_{k0-1}, t_{k0}], so the window starts one epoch early
-    when k0 > 0; epoch times are k / rate, so windows tile a run exactly.  The window is
-    evaluated in blocks of :data:`BLOCK_EPOCHS` epochs, which tile it the same way.
+    when k0 > 0; epoch times are k / rate, so windows tile a run exactly.  ``block_epochs``
+    (default :data:`BLOCK_EPOCHS`; 0: the window in one piece) evaluates the window in blocks
+    that tile it the same way, with the same numbers.
     """
-    if k1 - k0 <= BLOCK_EPOCHS:
+    block = BLOCK_EPOCHS if block_epochs is None else int(block_epochs)
+    if block <= 0 or k1 - k0 <= block:
         return _truth_block(traj, rate_hz, k0, k1)
     out = None
-    for a in range(k0, k1, BLOCK_EPOCHS):
-        b = min(a + BLOCK_EPOCHS, k1)
-        block = _truth_block(traj, rate_hz, a, b, copy=False)
+    for a in range(k0, k1, block):
+        b = min(a + block, k1)
+        part = _truth_block(traj, rate_hz, a, b, copy=False)
         if out is None:
-            out = {name: np.empty(k1 - k0) for name in block}
-        for name, values in block.items():
+            out = {name: np.empty(k1 - k0) for name in part}
+        for name, values in part.items():
             out[name][a - k0 : b - k0] = values
     return out
 

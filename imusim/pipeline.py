@@ -92,16 +92,17 @@ def _truth_windows(traj, rate_hz, bounds, workers):
     pool = ThreadPoolExecutor(workers, thread_name_prefix="imusim-window")
     pending: deque = deque()
     todo = iter(bounds)
+    # Whole windows: threads sharing the GIL lose more to small steps than the cache saves.
     try:
         for k0, k1 in todo:
-            pending.append(pool.submit(truth_window, traj, rate_hz, k0, k1))
+            pending.append(pool.submit(truth_window, traj, rate_hz, k0, k1, 0))
             if len(pending) > workers:
                 break
         while pending:
             window = pending.popleft().result()
             nxt = next(todo, None)
             if nxt is not None:
-                pending.append(pool.submit(truth_window, traj, rate_hz, *nxt))
+                pending.append(pool.submit(truth_window, traj, rate_hz, *nxt, 0))
             yield window
     finally:
         for f in pending:

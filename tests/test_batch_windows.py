@@ -48,18 +48,16 @@ def test_stopping_early_stops_the_threads():
 
 
 @pytest.mark.parametrize("name", ["car", "aircraft", "calibration", "static"])
-def test_blocks_inside_a_window_give_the_same_bits(monkeypatch, name):
+def test_blocks_inside_a_window_give_the_same_bits(name):
     """truth_window evaluates in cache-sized blocks; any block size gives one evaluation's bits."""
     from imusim import inverse
 
     run = plan(name, duration_s=60.0)
     rate = run.profile.imu_rate_hz
     n = run.traj.n_epochs(rate)
-    monkeypatch.setattr(inverse, "BLOCK_EPOCHS", 10**9)
-    whole = inverse.truth_window(run.traj, rate, 1, n)
-    for block in (1, 7, 1000):
-        monkeypatch.setattr(inverse, "BLOCK_EPOCHS", block)
-        blocked = inverse.truth_window(run.traj, rate, 1, n)
+    whole = inverse.truth_window(run.traj, rate, 1, n, block_epochs=0)
+    for block in (1, 7, 1000, None):
+        blocked = inverse.truth_window(run.traj, rate, 1, n, block_epochs=block)
         assert blocked.keys() == whole.keys()
         for col, values in whole.items():
             np.testing.assert_array_equal(blocked[col], values, err_msg=f"{col}, block {block}")

@@ -7,7 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Motion", "PathError", "euler_rate_derivative"]
+__all__ = ["POSITION_NODES", "POSITION_SUB_PIECE_S", "Motion", "PathError", "euler_rate_derivative"]
+
+#: Position is integrated from the path by Chebyshev-Lobatto collocation: points per sub-piece,
+#: and the longest sub-piece [s].  One setting for the trajectory and for the waypoint planner,
+#: which integrates its trial legs the same way to measure where they pass their points.
+POSITION_NODES = 20
+POSITION_SUB_PIECE_S = 5.0
 
 
 @dataclass

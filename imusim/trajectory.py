@@ -40,7 +40,11 @@ from numpy.polynomial import polynomial as _poly
 from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
-from .motion import Motion, PathError, euler_rate_derivative
+from .motion import (
+    Motion,
+    PathError,
+    euler_rate_derivative,
+)
 from .segments import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S, MIN_DURATION_S
 from .waypoints import fly_waypoints, leg_horizontal
 

@@ -39,6 +39,7 @@ from numpy.polynomial import chebyshev as _cheb
 from numpy.polynomial import polynomial as _poly
 
 from . import earth
+from .motion import POSITION_NODES, POSITION_SUB_PIECE_S
 from .segments import MAX_SPEED_MPS, MIN_DURATION_S
 
 __all__ = ["fly_waypoints", "leg_horizontal"]
@@ -90,9 +91,9 @@ def _geodetic_end(pieces, start, height_only=False):
     """Ellipsoidal latitude, longitude [rad] and height [m] at the end of ``pieces``.
 
     The same integration as the truth's (:meth:`imusim.trajectory.Trajectory._build_position`):
-    Chebyshev-Lobatto collocation on sub-pieces of at most ``_SUB_PIECE_S`` seconds within each
-    piece, with a Picard iteration on the latitude for the radii, so that it lands where the
-    truth does to rounding (~1e-9 m over a leg).
+    Chebyshev-Lobatto collocation on sub-pieces of at most ``POSITION_SUB_PIECE_S`` seconds
+    within each piece, with a Picard iteration on the latitude for the radii, so that it lands
+    where the truth does to rounding (~1e-9 m over a leg).
 
     Parameters
     ----------
@@ -109,15 +110,13 @@ def _geodetic_end(pieces, start, height_only=False):
     tuple of float
         Latitude, longitude [rad] and height [m] at the end of the last piece.
     """
-    from .trajectory import _N_CHEB, _SUB_PIECE_S
-
     lat0, lon0, h0 = start
     if not pieces:
         return lat0, lon0, h0
-    x, Q = _collocation(_N_CHEB)
+    x, Q = _collocation(POSITION_NODES)
     which, tau, L = [], [], []
     for k, p in enumerate(pieces):
-        m = max(1, math.ceil(p.duration / _SUB_PIECE_S))
+        m = max(1, math.ceil(p.duration / POSITION_SUB_PIECE_S))
         edges = np.linspace(0.0, p.duration, m + 1)
         which += [k] * m
         tau.append(edges[:-1, None] + 0.5 * np.diff(edges)[:, None] * (x[None, :] + 1.0))

@@ -110,6 +110,13 @@ def main() -> None:
             mem_s = f"{mem:9.0f}" if mem == mem else " " * 9
             print(f"{name:<42} {sec:8.3f} {epochs / sec:12,.0f} {mem_s} {ratio}")
         print(f"floor = import floor + write floor = {floor:.3f} s")
+        if os.environ.get("PYTHONDONTWRITEBYTECODE") and not list(
+            (ROOT / "imusim").glob("__pycache__/*.pyc")
+        ):
+            # An installed package has its bytecode compiled by pip; a checkout under this
+            # setting compiles imusim's sources at every start (about 0.07 s of the CLI's).
+            print("note: PYTHONDONTWRITEBYTECODE is set and imusim has no compiled bytecode: "
+                  "every CLI start above compiled imusim's sources")  # fmt: skip
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

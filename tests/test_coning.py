@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from motion_checks import assert_within_core_bounds, round_trip_errors
 
 from imusim import mechanization as mech
 from imusim import quaternion as quat
@@ -209,10 +210,7 @@ def test_round_trip(kind, rate):
     segs = [{"hold": {"duration_s": 1.0}}, ROUND_TRIP_SEGMENTS[kind], {"hold": {"duration_s": 1.0}}]
     traj = _traj(segs, 100, TILTED)
     c, ini = _truth(traj, rate)
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(mech.integrate(c, ini), c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    assert_within_core_bounds(round_trip_errors(traj, rate, c, ini))
 
 
 @pytest.mark.parametrize("kind", sorted(ROUND_TRIP_SEGMENTS))

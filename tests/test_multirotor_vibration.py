@@ -8,9 +8,8 @@ measured round trip of a 180 s flight at each rate and the rate at which the bou
 from __future__ import annotations
 
 import pytest
+from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim import mechanization as mech
-from imusim.inverse import ideal_imu
 from imusim.profile import profile_from_dict
 from imusim.trajectory import build_trajectory
 
@@ -41,21 +40,13 @@ def flight():
     return build_trajectory(profile_from_dict(FLIGHT))
 
 
-def _round_trip(traj, rate):
-    c = ideal_imu(traj, traj.epoch_times(rate))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    return {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-
-
 def test_round_trip_at_the_documented_rate(flight):
-    e = _round_trip(flight, 1500)
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    e = round_trip_errors(flight, 1500)
+    assert_within_core_bounds(e)
 
 
 def test_400_hz_is_too_coarse(flight):
     """The claim that the rate is needed: at 400 Hz (the 150 Hz tone at 0.375 of the rate) the
     velocity error leaves the bound within seconds."""
-    e = _round_trip(flight, 400)
+    e = round_trip_errors(flight, 400)
     assert e["velocity_mps"] > 1e-7, e

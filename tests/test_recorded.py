@@ -8,9 +8,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from motion_checks import assert_within_core_bounds, round_trip_errors
 
 from imusim import earth
-from imusim import mechanization as mech
 from imusim import quaternion as quat
 from imusim.inverse import ideal_imu
 from imusim.messages import ProfileError
@@ -72,12 +72,7 @@ def _scale(lat, alt):
 
 @pytest.mark.parametrize("rate", [100, 400])
 def test_round_trip(fitted, rate):
-    c = ideal_imu(fitted, fitted.epoch_times(rate))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    assert_within_core_bounds(round_trip_errors(fitted, rate))
 
 
 def test_finite_differences_match_the_rates(fitted):

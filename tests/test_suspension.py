@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim import mechanization as mech
 from imusim import quaternion as quat
-from imusim.inverse import ideal_imu
 from imusim.profile import profile_from_dict
 from imusim.segments import Suspension
 from imusim.trajectory import build_trajectory
@@ -56,12 +55,7 @@ def test_steady_state_gains(traj):
 
 @pytest.mark.parametrize("rate", [100, 400])
 def test_round_trip(traj, rate):
-    c = ideal_imu(traj, traj.epoch_times(rate))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    assert_within_core_bounds(round_trip_errors(traj, rate))
 
 
 def test_rates_are_continuous_and_match_finite_differences(traj):

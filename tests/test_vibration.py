@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from motion_checks import assert_within_core_bounds, round_trip_errors
 from pydantic import ValidationError
 from scipy import signal
 
 from imusim import earth
-from imusim import mechanization as mech
 from imusim import quaternion as quat
 from imusim.cli import main
-from imusim.inverse import body_rates, ideal_imu
+from imusim.inverse import body_rates
 from imusim.profile import profile_from_dict
 from imusim.recorded import RecordedTrajectory
 from imusim.segments import Suspension
@@ -67,12 +67,7 @@ def car():
 # so 400 Hz and up are tested here.  docs/motion.md gives the rates.
 @pytest.mark.parametrize("rate", [400, 1000])
 def test_round_trip(car, rate):
-    c = ideal_imu(car, car.epoch_times(rate))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    assert_within_core_bounds(round_trip_errors(car, rate))
 
 
 def test_round_trip_at_100_hz_for_slow_vibration():
@@ -80,10 +75,8 @@ def test_round_trip_at_100_hz_for_slow_vibration():
         tones=[{"frequency_hz": 5.0, "accel_mps2": (0.1, 0.1, 0.3), "rate_dps": (0.2, 0.1, 0.1)}]
     )
     traj = vibrate(build_trajectory(profile_from_dict(CAR)), vib)
-    c = ideal_imu(traj, traj.epoch_times(100))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["velocity_mps"] < 1e-7 and e["attitude_rad"] < 1e-10, e
+    e = round_trip_errors(traj, 100)
+    assert_within_core_bounds(e, ("horizontal_m", "velocity_mps", "attitude_rad"))
 
 
 def test_finite_differences_match_the_rates(car):
@@ -443,12 +436,7 @@ def test_round_trip_with_body_axis_vibration(kind, rate):
     the slow vibration (to 6 Hz); at 400 Hz tones to 20 Hz and a band to 30 Hz (module TONES)."""
     vib = Vibration(**(SLOW if rate == 100 else TONES))
     traj = vibrate(_base(kind), vib)
-    c = ideal_imu(traj, traj.epoch_times(rate))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    assert_within_core_bounds(round_trip_errors(traj, rate))
 
 
 def test_vibration_does_not_nest():

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from motion_checks import assert_within_core_bounds, round_trip_errors
 
 from imusim import mechanization as mech
 from imusim.inverse import body_rates, ideal_imu
@@ -43,12 +44,7 @@ def traj(request):
 
 @pytest.mark.parametrize("rate", [100, 400])
 def test_round_trip(traj, rate):
-    c = ideal_imu(traj, traj.epoch_times(rate))
-    nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
-    e = {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
-    assert e["horizontal_m"] < 1e-4 and e["vertical_m"] < 1e-4, e
-    assert e["velocity_mps"] < 1e-7, e
-    assert e["attitude_rad"] < 1e-10, e
+    assert_within_core_bounds(round_trip_errors(traj, rate))
 
 
 # WGS-84, written out here so that the checks do not lean on imusim.earth.

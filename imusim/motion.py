@@ -7,7 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["POSITION_NODES", "POSITION_SUB_PIECE_S", "Motion", "PathError", "euler_rate_derivative"]
+__all__ = [
+    "POSITION_NODES",
+    "POSITION_SUB_PIECE_S",
+    "Motion",
+    "PathError",
+    "euler_body_rate",
+    "euler_rate_derivative",
+]
 
 #: Position is integrated from the path by Chebyshev-Lobatto collocation: points per sub-piece,
 #: and the longest sub-piece [s].  One setting for the trajectory and for the waypoint planner,
@@ -49,6 +56,18 @@ class PathError(ValueError):
         super().__init__(f"{path}: {message}")
         self.path = path
         self.message = message
+
+
+def euler_body_rate(yawd, pitchd, rolld, cp, sp, cr, sr):
+    """Body rate w_nb^b [rad/s] of z-y-x Euler angles, shape (n, 3).
+
+    w = [roll' - yaw' sp, pitch' cr + yaw' sr cp, -pitch' sr + yaw' cr cp], from the angle
+    rates [rad/s] and the cosines and sines of pitch (cp, sp) and roll (cr, sr), which the
+    callers have already computed for the attitude.
+    """
+    return np.stack(
+        [rolld - yawd * sp, pitchd * cr + yawd * sr * cp, -pitchd * sr + yawd * cr * cp], -1
+    )
 
 
 def euler_rate_derivative(yawd, yawdd, pitch, pitchd, pitchdd, roll, rolld, rolldd):

@@ -31,7 +31,7 @@ from pydantic import Field
 from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
-from .motion import Motion, euler_rate_derivative
+from .motion import Motion, euler_body_rate, euler_rate_derivative
 from .schema import Model, NonNegative, Positive, Real
 
 __all__ = [
@@ -405,7 +405,7 @@ class RecordedTrajectory:
         yd, pd, rd = (s(t, 1) for s in self._att)
         cr, sr = np.cos(roll), np.sin(roll)
         cp, sp = np.cos(pitch), np.sin(pitch)
-        w = np.stack([rd - yd * sp, pd * cr + yd * sr * cp, -pd * sr + yd * cr * cp], -1)
+        w = euler_body_rate(yd, pd, rd, cp, sp, cr, sr)
         q = quat.from_euler(yaw, pitch, roll)
         return Motion(v, a, q, w, quat.wrap_pi(yaw), pitch, roll)
 

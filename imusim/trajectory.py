@@ -43,6 +43,7 @@ from .messages import ProfileError
 from .motion import (
     Motion,
     PathError,
+    euler_body_rate,
     euler_rate_derivative,
 )
 from .segments import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S, MIN_DURATION_S
@@ -627,14 +628,7 @@ class Trajectory:
             return self._suspended(idx, tau, v, a, psi, psid, gam, gamd)
         pitch = gam
         cr, sr = np.cos(roll), np.sin(roll)
-        w = np.stack(
-            [
-                rolld - psid * sg,
-                gamd * cr + psid * sr * cg,
-                -gamd * sr + psid * cr * cg,
-            ],
-            -1,
-        )
+        w = euler_body_rate(psid, gamd, rolld, cg, sg, cr, sr)
         q = quat.from_euler(psi, pitch, roll)
         return Motion(v, a, q, w, quat.wrap_pi(psi), pitch, roll)
 
@@ -645,15 +639,7 @@ class Trajectory:
         pitch, pitchd = gam + sp_(idx, tau), gamd + sp_(idx, tau, 1)
         cr, sr = np.cos(roll), np.sin(roll)
         cp, sp = np.cos(pitch), np.sin(pitch)
-        # Body rate of z-y-x Euler angles (yaw psi, pitch, roll) and their rates.
-        w = np.stack(
-            [
-                rolld - psid * sp,
-                pitchd * cr + psid * sr * cp,
-                -pitchd * sr + psid * cr * cp,
-            ],
-            -1,
-        )
+        w = euler_body_rate(psid, pitchd, rolld, cp, sp, cr, sr)
         q = quat.from_euler(psi, pitch, roll)
         return Motion(v, a, q, w, quat.wrap_pi(psi), pitch, roll)
 

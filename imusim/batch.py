@@ -41,13 +41,14 @@ import itertools
 import json
 import os
 import shutil
-import signal
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .interrupt import worker_signals
 
 __all__ = [
     "BATCH_FILE",
@@ -133,19 +134,6 @@ MAX_CHUNK = 64
 _TASK: tuple[Callable, Any] | None = None  # set before the pool forks: inherited, not pickled
 
 
-def _worker_signals() -> None:
-    """Pool initializer: Ctrl-C is the parent's to handle, and SIGTERM ends a worker at once.
-
-    The terminal sends SIGINT to the whole process group; the parent then terminates the pool
-    (SIGTERM to every worker), which must kill a worker even inside numpy, whatever handler it
-    inherited from the parent by the fork.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for name in ("SIGTERM", "SIGHUP"):
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_DFL)
-
-
 def _pool_task(item):
     fn, shared = _TASK
     return item, fn(shared, item)
@@ -184,7 +172,7 @@ class LocalExecutor(Executor):
             # find the task too.
             _TASK = (fn, shared)
             try:
-                pool = mp.get_context("fork").Pool(workers, initializer=_worker_signals)
+                pool = mp.get_context("fork").Pool(workers, initializer=worker_signals)
                 try:
                     yield from pool.imap_unordered(_pool_task, items, chunksize=chunk)
                     pool.close()
@@ -290,7 +278,10 @@ class _BatchJob:
     duration_s: float | None
     compression: str | None
     redo: bool
-    window_workers: int | None = 1  # the runs already fill the cores: one thread per run
+    # --jobs J bounds the cores: a run computes its windows and writes its files in one thread
+    # (measured on car.yaml: 11% less time per run than with writer threads, even alone).
+    window_workers: int | None = 1
+    writer_threads: bool = False
 
 
 def _normal(obj) -> Any:
@@ -354,6 +345,7 @@ def _batch_run(job: _BatchJob, i: int) -> dict:
         tables=run.tables,
         conventions=run.conventions,
         compression=job.compression,
+        threads=job.writer_threads,
     )
     manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
     return _record(i, seed, folder, manifest, kept=False)
@@ -501,12 +493,12 @@ def generate_batch(
     with executor_for(jobs, scheduler, chunksize=1) as ex:
         out = Path(os.path.abspath(out))
         redo = _prepare(out, request, runs, force)
-        # --jobs J bounds the cores: a run then computes its windows in one thread, and J runs
-        # share the cores.  Only a single run with the cores unbounded spreads its windows.
-        single = runs == 1 and jobs is None
+        # --jobs J bounds the cores: J runs share them, one thread each.  Only a single run with
+        # the cores unbounded spreads its windows and its writing over them, as generate does.
+        single = runs == 1 and jobs is None and scheduler is None
         job = _BatchJob(
             resolved, str(out), int(seed), rate_hz, imu, duration_s, compression, redo,
-            None if single and scheduler is None else 1,
+            None if single else 1, single,
         )  # fmt: skip
         listing = [
             {"run": i, "path": run_name(i), "seed": run_seed(seed, i), "entropy": int(seed),

@@ -29,7 +29,14 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["SIGNALS", "Interrupted", "SignalGuard", "handle_signals", "signal_name"]
+__all__ = [
+    "SIGNALS",
+    "Interrupted",
+    "SignalGuard",
+    "handle_signals",
+    "signal_name",
+    "worker_signals",
+]
 
 #: The signals that stop a run cleanly: Ctrl-C, ``kill`` and the terminal closing.
 SIGNALS: tuple[int, ...] = tuple(
@@ -131,6 +138,19 @@ def _deliver_as_before(signum: int, previous: Any, frame: Any) -> None:
     elif previous is signal.SIG_DFL:
         signal.signal(signum, signal.SIG_DFL)
         signal.raise_signal(signum)
+
+
+def worker_signals() -> None:
+    """In a forked worker: Ctrl-C is the parent's to handle, and SIGTERM ends the worker at once.
+
+    The terminal sends SIGINT to the whole process group; the parent then terminates its workers
+    (SIGTERM to each), which must kill a worker even inside numpy, whatever handler it
+    inherited from the parent by the fork.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_DFL)
 
 
 def handle_signals() -> None:

@@ -189,6 +189,14 @@ def increments(traj, t, f_b, w_b, lat, alt, v_ned):
     return dv, dth
 
 
+#: The columns of :func:`ideal_imu` and :func:`truth_window`, in their order.
+COLUMNS = (
+    "t", "lat", "lon", "alt", "v_n", "v_e", "v_d", "roll", "pitch", "yaw",
+    "q_w", "q_x", "q_y", "q_z",
+    *(f"{name}_{ax}" for name in ("f", "w", "dv", "dtheta") for ax in "xyz"),
+)  # fmt: skip
+
+
 def ideal_imu(traj, t, include_first_interval=False):
     """Truth and ideal IMU at epochs t: a dict of the CONVENTIONS truth columns.
 
@@ -246,18 +254,21 @@ def ideal_imu(traj, t, include_first_interval=False):
 BLOCK_EPOCHS = 5000
 
 
-def truth_window(traj, rate_hz, k0, k1, block_epochs=None):
+def truth_window(traj, rate_hz, k0, k1, block_epochs=None, out=None):
     """Truth and ideal IMU for epochs k0 <= k < k1 at ``rate_hz``, evaluated on their own.
 
     The increments of row k0 cover (t_{k0-1}, t_{k0}], so the window starts one epoch early
     when k0 > 0; epoch times are k / rate, so windows tile a run exactly.  ``block_epochs``
     (default :data:`BLOCK_EPOCHS`; 0: the window in one piece) evaluates the window in blocks
-    that tile it the same way, with the same numbers.
+    that tile it the same way, with the same numbers.  ``out`` (a dict of :data:`COLUMNS` to
+    arrays of k1 - k0 values) receives the columns instead of new arrays, e.g. memory shared
+    with another process (:mod:`imusim.windows`).
     """
     block = BLOCK_EPOCHS if block_epochs is None else int(block_epochs)
-    if block <= 0 or k1 - k0 <= block:
+    if out is None and (block <= 0 or k1 - k0 <= block):
         return _truth_block(traj, rate_hz, k0, k1)
-    out = None
+    if block <= 0:
+        block = k1 - k0
     for a in range(k0, k1, block):
         b = min(a + block, k1)
         part = _truth_block(traj, rate_hz, a, b, copy=False)

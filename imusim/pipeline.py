@@ -18,10 +18,10 @@ import numpy as np
 from . import __version__, timebase
 from . import profiles as shipped
 from .contract import IMU, TRUTH, conventions
-from .inverse import truth_window
 from .profile import Profile, ProfileError, load_profile, profile_from_dict, replace_block
 from .sensors import Run, Sensor, plugins
 from .trajectory import Trajectory, build_trajectory
+from .windows import truth_windows, window_workers
 from .writer import check_output, write_dataset
 
 #: Epochs per streamed window: large enough to amortize numpy's per-call cost, small enough to
@@ -64,52 +64,6 @@ def dataset_conventions() -> dict:
     return conventions((p.key, p.convention) for p in plugins() if p.convention)
 
 
-def window_workers() -> int:
-    """Threads that evaluate the truth windows of a run ahead of the sensors: the cores."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):  # not on every platform
-        return max(1, os.cpu_count() or 1)
-
-
-def _truth_windows(traj, rate_hz, bounds, workers):
-    """:func:`truth_window` of every ``(k0, k1)`` of ``bounds``, in order.
-
-    Each window is a pure function of the trajectory (evaluated on its own from the
-    continuous-time description, no state carried), so ``workers`` threads compute windows
-    k+1 ... k+workers while the caller applies the sensors to window k and the writer encodes
-    it: numpy releases the GIL in the large array operations that dominate a window.  The
-    values are those of the serial evaluation, bit for bit; at most ``workers`` windows wait
-    ahead (bounded memory), and the threads are stopped when the caller stops early.
-    """
-    if workers <= 1 or len(bounds) <= 1:
-        for k0, k1 in bounds:
-            yield truth_window(traj, rate_hz, k0, k1)
-        return
-    from collections import deque
-    from concurrent.futures import ThreadPoolExecutor
-
-    pool = ThreadPoolExecutor(workers, thread_name_prefix="imusim-window")
-    pending: deque = deque()
-    todo = iter(bounds)
-    # Whole windows: threads sharing the GIL lose more to small steps than the cache saves.
-    try:
-        for k0, k1 in todo:
-            pending.append(pool.submit(truth_window, traj, rate_hz, k0, k1, 0))
-            if len(pending) > workers:
-                break
-        while pending:
-            window = pending.popleft().result()
-            nxt = next(todo, None)
-            if nxt is not None:
-                pending.append(pool.submit(truth_window, traj, rate_hz, *nxt, 0))
-            yield window
-    finally:
-        for f in pending:
-            f.cancel()
-        pool.shutdown(wait=True)
-
-
 def dataset_chunks(
     traj: Trajectory,
     rate_hz: float,
@@ -120,15 +74,15 @@ def dataset_chunks(
     """Yield ``{"truth": columns, "imu": columns, ...}`` for consecutive windows of epochs.
 
     Without sensors the IMU is ideal: its columns equal the truth's ideal-IMU columns and the
-    true bias states are zero.  ``workers`` threads evaluate the truth windows ahead (None: the
-    cores, :func:`window_workers`); the sensors, which carry state from window to window
-    (Gauss-Markov biases, quantizer remainders), are applied in order in the caller's thread, so
-    the data do not depend on ``workers``.
+    true bias states are zero.  ``workers`` processes or threads evaluate the truth windows
+    ahead (None: the cores, :func:`imusim.windows.window_workers`); the sensors, which carry
+    state from window to window (Gauss-Markov biases, quantizer remainders), are applied in
+    order in the caller's thread, so the data do not depend on ``workers``.
     """
     n = traj.n_epochs(rate_hz)
     bounds = [(k0, min(k0 + chunk_epochs, n)) for k0 in range(0, n, chunk_epochs)]
     workers = window_workers() if workers is None else int(workers)
-    windows = _truth_windows(traj, rate_hz, bounds, workers)
+    windows = truth_windows(traj, rate_hz, bounds, workers)
     for (k0, k1), cols in zip(bounds, windows, strict=True):
         zeros = np.zeros(k1 - k0)
         for name in ("b_a", "b_g"):
@@ -303,8 +257,9 @@ def generate(
     progress : callable, optional
         Called with the number of epochs of each window once it is computed (a progress bar).
     workers : int, optional
-        Threads evaluating the truth windows ahead of the sensors (default: the cores; 1: all
-        in the caller's thread).  The data do not depend on it, bit for bit.
+        Worker processes (or threads) evaluating the truth windows ahead of the sensors
+        (default: the cores; 1: all in the caller's thread, see :mod:`imusim.windows`).  The
+        data do not depend on it, bit for bit.
 
     Returns
     -------

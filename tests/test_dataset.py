@@ -100,6 +100,13 @@ def test_round_trip(tmp_path):
     assert arrays["lat"].tobytes() == _concat(chunks, "truth")["lat"].tobytes()
 
 
+def test_writing_in_the_callers_thread_gives_the_same_files(tmp_path):
+    threaded = ds.write_dataset(tmp_path / "threads", _chunks(), MANIFEST)
+    inline = ds.write_dataset(tmp_path / "inline", _chunks(), MANIFEST, threads=False)
+    for path in threaded.iterdir():
+        assert (inline / path.name).read_bytes() == path.read_bytes(), path.name
+
+
 def test_column_order_follows_contract(tmp_path):
     rng = np.random.default_rng(1)
     imu = {c: rng.standard_normal(3) for c in reversed(ds.IMU_COLUMNS)}
@@ -183,10 +190,11 @@ def _failing(chunks, after, exc=Boom):
         yield c
 
 
+@pytest.mark.parametrize("threads", [True, False], ids=["threads", "inline"])
 @pytest.mark.parametrize("exc", [Boom, KeyboardInterrupt])
-def test_failure_midway_leaves_nothing(tmp_path, exc):
+def test_failure_midway_leaves_nothing(tmp_path, exc, threads):
     with pytest.raises(exc):
-        ds.write_dataset(tmp_path / "car", _failing(_chunks(), 2, exc), {})
+        ds.write_dataset(tmp_path / "car", _failing(_chunks(), 2, exc), {}, threads=threads)
     assert list(tmp_path.iterdir()) == []
     assert not [t for t in threading.enumerate() if t.name.startswith("imusim-write")]
 
@@ -201,15 +209,17 @@ def test_failure_midway_keeps_existing_dataset(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["car"]
 
 
-def test_writer_thread_error_propagates(tmp_path):
+@pytest.mark.parametrize("threads", [True, False], ids=["threads", "inline"])
+def test_writer_thread_error_propagates(tmp_path, threads):
     chunks = _chunks()
     chunks[1]["imu"]["f_y"] = chunks[1]["imu"]["f_y"][:-1]  # one row short
     with pytest.raises(ValueError, match="'f_y' has"):
-        ds.write_dataset(tmp_path / "car", chunks, {})
+        ds.write_dataset(tmp_path / "car", chunks, {}, threads=threads)
     assert list(tmp_path.iterdir()) == []
 
 
-def test_writer_error_with_many_chunks_does_not_hang(tmp_path):
+@pytest.mark.parametrize("threads", [True, False], ids=["threads", "inline"])
+def test_writer_error_with_many_chunks_does_not_hang(tmp_path, threads):
     """The caller blocked on a full queue must wake up when the writer fails."""
     rng = np.random.default_rng(0)
 
@@ -219,7 +229,7 @@ def test_writer_error_with_many_chunks_does_not_hang(tmp_path):
             yield {"imu": {"t": np.zeros(3)}}  # columns differ from the first chunk
 
     with pytest.raises(ValueError, match="columns differ"):
-        ds.write_dataset(tmp_path / "car", gen(), {})
+        ds.write_dataset(tmp_path / "car", gen(), {}, threads=threads)
     assert list(tmp_path.iterdir()) == []
 
 

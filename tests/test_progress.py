@@ -44,6 +44,20 @@ def test_a_bar_on_a_terminal_and_none_when_quiet(monkeypatch):
     assert quiet.getvalue() == ""
 
 
+def test_a_bar_starts_no_thread(monkeypatch):
+    """A run forks its truth-window workers only while it is single-threaded (imusim.windows):
+    the bar of a terminal must not start tqdm's monitor thread."""
+    import threading
+
+    pytest.importorskip("tqdm")
+    monkeypatch.setattr(sys, "stderr", _Terminal())
+    before = threading.active_count()
+    bar = common.progress(10, "epochs")
+    bar(5)
+    assert threading.active_count() == before
+    bar.close()
+
+
 def test_generate_and_batches_report_progress(tmp_path, monkeypatch):
     """The commands hand their work to the bar: epochs of a run, runs of a batch."""
     calls = []

@@ -267,8 +267,9 @@ class _CloseFails(pq.ParquetWriter):
         _enospc()
 
 
+@pytest.mark.parametrize("threads", [True, False], ids=["threads", "inline"])
 @pytest.mark.parametrize("where", ["close", "hash", "manifest"])
-def test_failure_while_closing_or_hashing_does_not_hang(tmp_path, monkeypatch, where):
+def test_failure_while_closing_or_hashing_does_not_hang(tmp_path, monkeypatch, where, threads):
     if where == "close":
         monkeypatch.setattr(pq, "ParquetWriter", _CloseFails)
     elif where == "hash":
@@ -283,7 +284,7 @@ def test_failure_while_closing_or_hashing_does_not_hang(tmp_path, monkeypatch, w
 
         monkeypatch.setattr(Path, "write_text", write_text)
     out = tmp_path / "a" / "b" / "car"
-    result = _run_in_thread(lambda: ds.write_dataset(out, _chunks(n_chunks=6), {}))
+    result = _run_in_thread(lambda: ds.write_dataset(out, _chunks(n_chunks=6), {}, threads=threads))
     err = result.get("error")
     assert isinstance(err, writer.DatasetWriteError), result
     assert err.errno == errno.ENOSPC

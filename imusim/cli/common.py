@@ -217,6 +217,9 @@ def progress(total, desc, unit="it", quiet=False):
         from tqdm import tqdm
     except ImportError:
         return _NoProgress()
+    # No monitor thread: a run forks its truth-window workers only from a single-threaded
+    # process (imusim.windows), and the bar is updated often enough not to need one.
+    tqdm.monitor_interval = 0
     return _Bar(tqdm(total=total, desc=desc, unit=unit, leave=False, file=sys.stderr))
 
 

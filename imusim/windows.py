@@ -96,9 +96,14 @@ def _worker(conn, others, traj, rate_hz, slots) -> None:
         except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
             reply = (slot, exc)
         try:
-            conn.send(reply)
-        except Exception:  # noqa: BLE001 - an exception that does not pickle
-            conn.send((slot, RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}")))
+            try:
+                conn.send(reply)
+            except OSError:
+                raise
+            except Exception:  # noqa: BLE001 - an exception that does not pickle
+                conn.send((slot, RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}")))
+        except OSError:  # the parent is gone
+            return
 
 
 def _views(buffer, n: int) -> dict:

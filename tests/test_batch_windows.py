@@ -165,3 +165,50 @@ def test_blocks_inside_a_window_give_the_same_bits(name):
         for col, values in whole.items():
             np.testing.assert_array_equal(blocked[col], values, err_msg=f"{col}, block {block}")
             assert blocked[col].flags.c_contiguous
+
+
+CHILD = """
+import multiprocessing, sys
+from imusim import windows
+from imusim.pipeline import plan
+windows.PROCESSES = True
+traj = plan("car").traj
+it = windows.truth_windows(traj, 1000.0, [(k, k + 20000) for k in range(0, 1000000, 20000)], 2)
+next(it)
+print(" ".join(str(p.pid) for p in multiprocessing.active_children()), flush=True)
+for _ in it:
+    pass
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="forked workers, seen in /proc")
+def test_workers_end_quietly_when_the_parent_is_killed():
+    """SIGKILL leaves the workers' pipes without a reader: they end, and print nothing."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    pids = [int(p) for p in proc.stdout.readline().split()]
+    assert len(pids) == 2
+    proc.kill()
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    deadline = time.monotonic() + 30
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.05)
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and _running(p)]
+    assert not alive, f"workers {alive} outlived their parent"
+    assert err == ""
+
+
+def _running(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except OSError:
+        return False

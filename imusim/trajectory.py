@@ -474,14 +474,38 @@ class _PiecewisePoly:
             (k for k in range(coeffs.shape[1]) if np.any(coeffs[:, k] != 0.0)), default=0
         )
 
-    def __call__(self, idx, tau, nu=0):
+    def __call__(self, idx, tau, nu=0, runs=None):
+        """The nu-th derivative at local times tau of pieces idx; ``runs`` from :func:`_runs`."""
         c = self._d[nu][: max(self.degree + 1 - nu, 0)]
         if not c:
             return np.zeros_like(tau)
-        y = c[-1][idx]
-        for ck in reversed(c[:-1]):
-            y = y * tau + ck[idx]
-        return y
+        if runs is None:
+            y = c[-1][idx]
+            for ck in reversed(c[:-1]):
+                y = y * tau + ck[idx]
+            return y
+        # The coefficients of each run's piece as scalars: the same operations on the same
+        # numbers as the gathered recurrence above, without gathering them for every sample.
+        out = np.empty_like(tau)
+        for a, b, piece in runs:
+            y = out[a:b]
+            y[:] = c[-1][piece]
+            for ck in reversed(c[:-1]):
+                y *= tau[a:b]
+                y += ck[piece]
+        return out
+
+
+def _runs(idx, most=16):
+    """``[(a, b, i), ...]``: idx[a:b] == i, for at most ``most`` runs, else None.
+
+    Times in order fall in few pieces: per run, the piece's coefficients are scalars.
+    """
+    cuts = np.flatnonzero(idx[1:] != idx[:-1]) + 1
+    if not 0 < len(idx) or cuts.size >= most:
+        return None
+    edges = [0, *cuts.tolist(), len(idx)]
+    return [(a, b, int(idx[a])) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
 def _path_velocity(s, cg, sg, cp, sp):
@@ -490,15 +514,16 @@ def _path_velocity(s, cg, sg, cp, sp):
 
 
 def _clenshaw(coef, x, idx=None):
-    """Chebyshev series sum_k coef[k] T_k(x) by Clenshaw's recurrence, shape (n, 3).
+    """Chebyshev series sum_k coef[k] T_k(x) by Clenshaw's recurrence, shape (3, n).
 
-    ``coef`` is (K, 3) for one sub-piece, or (K, P, 3) with ``idx`` the sub-piece of each x.
+    ``coef`` is (K, 3) for one sub-piece, or (K, 3, P) with ``idx`` the sub-piece of each x.
+    Component-major, so that every step runs along contiguous rows of samples.
     """
 
     def ck(k):
-        return coef[k] if idx is None else coef[k][idx]
+        return coef[k][:, None] if idx is None else coef[k][:, idx]
 
-    b1 = np.broadcast_to(ck(-1), x.shape[:1] + (3,)).copy()
+    b1 = np.broadcast_to(ck(-1), (3, x.shape[0])).copy()
     b2 = np.zeros_like(b1)
     x2 = 2.0 * x
     tmp = np.empty_like(b1)
@@ -601,9 +626,10 @@ class Trajectory:
             yaw, pitch, roll = quat.to_euler(q)
             return Motion(zero, zero.copy(), q, w, yaw, pitch, roll)
 
-        s, sd = self._s(idx, tau), self._s(idx, tau, 1)
-        psi, psid = self._psi(idx, tau), self._psi(idx, tau, 1)
-        gam, gamd = self._gam(idx, tau), self._gam(idx, tau, 1)
+        runs = _runs(idx)
+        s, sd = self._s(idx, tau, 0, runs), self._s(idx, tau, 1, runs)
+        psi, psid = self._psi(idx, tau, 0, runs), self._psi(idx, tau, 1, runs)
+        gam, gamd = self._gam(idx, tau, 0, runs), self._gam(idx, tau, 1, runs)
         cg, sg = np.cos(gam), np.sin(gam)
         cp, sp = np.cos(psi), np.sin(psi)
         v = _path_velocity(s, cg, sg, cp, sp)
@@ -617,7 +643,7 @@ class Trajectory:
         )
         if self.vehicle == "aircraft":
             # Coordinated turn: the lift tilts to supply the centripetal force.
-            psidd = self._psi(idx, tau, 2)
+            psidd = self._psi(idx, tau, 2, runs)
             k = s * psid / earth.G0
             roll = np.arctan(k)
             rolld = (sd * psid + s * psidd) / earth.G0 / (1.0 + k * k)
@@ -827,7 +853,7 @@ class Trajectory:
         self._pos_alt_min = np.min(alt, axis=1)
         self._pos_alt_max = np.max(alt, axis=1)
         values = np.stack([lat, lon, alt], axis=-1)  # (P, n, 3)
-        coef = np.einsum("kj,pjc->kpc", V_inv, values)  # (n, P, 3)
+        coef = np.einsum("kj,pjc->kpc", V_inv, values).transpose(0, 2, 1)  # (n, 3, P)
         self._pos_t0 = t0
         self._pos_L = L
         self._pos_breaks = np.concatenate([t0, [self.duration]])
@@ -838,21 +864,20 @@ class Trajectory:
         t = np.asarray(t, dtype=float)
         idx = np.searchsorted(self._pos_breaks, t, side="right") - 1
         np.clip(idx, 0, len(self._pos_t0) - 1, out=idx)
-        x = (2.0 * (t - self._pos_t0[idx]) / self._pos_L[idx] - 1.0)[:, None]
-        out = np.empty(x.shape[:1] + (3,))
+        x = 2.0 * (t - self._pos_t0[idx]) / self._pos_L[idx] - 1.0
+        out = np.empty((3,) + x.shape)
         # Sorted times fall in few sub-pieces: Clenshaw on each run of one sub-piece uses its
         # coefficients as scalars instead of gathering them for every sample (the same
         # operations on the same numbers, so the same bits as one gathered recurrence).
-        cuts = np.flatnonzero(idx[1:] != idx[:-1]) + 1
-        if 0 < len(idx) and cuts.size <= 16:
-            edges = np.concatenate([[0], cuts, [len(idx)]])
-            for a, b in zip(edges[:-1], edges[1:], strict=True):
-                out[a:b] = _clenshaw(self._pos_coef[:, idx[a]], x[a:b])
+        runs = _runs(idx, most=17)
+        if runs is not None:
+            for a, b, piece in runs:
+                out[:, a:b] = _clenshaw(self._pos_coef[:, :, piece], x[a:b])
         else:
             out[:] = _clenshaw(self._pos_coef, x, idx)
         # Longitude is integrated unwrapped (smooth across the antimeridian) and reported in
         # (-pi, pi].
-        return out[:, 0], quat.wrap_pi(out[:, 1]), out[:, 2]
+        return out[0], quat.wrap_pi(out[1]), out[2]
 
     def epoch_times(self, rate_hz):
         """IMU epochs t_k = k / rate for k = 0 ... floor(duration * rate) [s]."""

@@ -11,9 +11,9 @@ window in cache-sized blocks with a GIL of its own, and the caller receives arra
 of the slot, with nothing pickled or copied.  A slot is reused once the last array viewing it is
 gone (the writer has encoded it).  Measured on 2 cores, 600 s of drive_1h at 1 kHz with the
 tactical IMU: 0.78 s with two worker processes, 1.03 s with two threads, which share one GIL and
-whose small steps wait for each other, 1.11 s in one thread (benchmarks/parallel_windows.py).  Elsewhere, or when this process already
-runs other threads (forking those is unsafe) or is itself a pool's worker, threads compute whole
-windows instead.
+whose small steps wait for each other, 1.11 s in one thread (benchmarks/parallel_windows.py).
+Elsewhere, or when this process already runs other threads (forking those is unsafe) or is
+itself a pool's worker, threads compute whole windows instead.
 """
 
 from __future__ import annotations
@@ -118,16 +118,18 @@ class _Slots:
     def __init__(self, count: int, epochs: int) -> None:
         # Anonymous shared mappings: inherited by the forked workers, gone with the last view.
         self.buffers = [mmap.mmap(-1, len(COLUMNS) * epochs * 8) for _ in range(count)]
+        # A deque's append and popleft are atomic: slots come back from whichever thread drops
+        # the last view (a writer's), or from a garbage collection, without a lock to deadlock.
         self._free = deque(range(count))
-        self._lock = threading.Lock()  # released from whichever thread drops the last view
 
     def take(self) -> int | None:
-        with self._lock:
-            return self._free.popleft() if self._free else None
+        try:
+            return self._free.popleft()
+        except IndexError:
+            return None
 
     def give_back(self, slot: int) -> None:
-        with self._lock:
-            self._free.append(slot)
+        self._free.append(slot)
 
     def columns(self, slot: int, n: int) -> dict:
         cols = _views(self.buffers[slot], n)

@@ -1059,6 +1059,12 @@ def write_dataset(
         except BaseException:
             with guard.hold():
                 _cleanup(writers, tmp, created)
+                # A generator stops now (its workers with it), not when the traceback goes.
+                try:
+                    if hasattr(chunks, "close"):
+                        chunks.close()
+                except Exception:  # noqa: BLE001 - the first error is the one to report
+                    pass
             raise
         finally:
             _unlock(lock)

@@ -212,3 +212,28 @@ def _running(pid):
             return f.read().split(") ")[1][0] != "Z"
     except OSError:
         return False
+
+
+def test_a_failed_write_stops_the_workers_at_once(tmp_path, monkeypatch):
+    """The writer fails mid-run (a full disk): the workers end with the write, not with the
+    traceback that still refers to the run's generator."""
+    import errno
+
+    from imusim import writer
+
+    monkeypatch.setattr(windows, "PROCESSES", True)
+    real = writer._HashingFile.write
+    calls = []
+
+    def filling(self, data):
+        calls.append(1)
+        if len(calls) > 40:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, data)
+
+    monkeypatch.setattr(writer._HashingFile, "write", filling)
+    with pytest.raises(writer.DatasetWriteError) as info:
+        generate("car", tmp_path / "car", chunk_epochs=2000, workers=2, **RUN)
+    assert info.value.errno == errno.ENOSPC
+    assert not multiprocessing.active_children()
+    assert list(tmp_path.iterdir()) == []

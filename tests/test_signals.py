@@ -202,3 +202,40 @@ def test_partial_of_a_running_generate_is_never_swept(tmp_path):
         _finish(proc)
     assert proc.returncode == 128 + signal.SIGTERM
     assert sorted(p.name for p in tmp_path.iterdir()) == ["car"]
+
+
+STARTING = """
+import sys
+
+class CtrlC:
+    # Ctrl-C while Python imports the command line (before the commands handle signals).
+    def find_spec(self, name, path=None, target=None):
+        if name == "imusim.cli":
+            raise KeyboardInterrupt
+
+sys.meta_path.insert(0, CtrlC())
+sys.argv = ["imusim", "generate", "--profile", "car", "--out", sys.argv[1]]
+from imusim.console import run
+
+run()
+"""
+
+
+def test_ctrl_c_while_the_command_line_starts_is_one_line(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-c", STARTING, str(tmp_path / "car")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 130, r.stderr
+    assert r.stderr == "error: interrupted by SIGINT; stopped before it started\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_python_m_imusim_is_the_command_line():
+    r = subprocess.run(
+        [sys.executable, "-m", "imusim", "--version"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    assert "version" in r.stdout

@@ -17,17 +17,31 @@ def load(path, verify=True):
     return _load(path, verify=verify)
 
 
-def generate(profile, out=None, *, seed=0, rate_hz=None, imu=None, duration_s=None, force=False):
+def generate(
+    profile,
+    out=None,
+    *,
+    seed=0,
+    rate_hz=None,
+    imu=None,
+    duration_s=None,
+    force=False,
+    compression=None,
+    workers=None,
+):
     """Write a dataset folder from a profile; see :func:`imusim.pipeline.generate`."""
     from .pipeline import generate as _generate
 
     return _generate(
-        profile, out, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s, force=force
-    )
+        profile, out, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s, force=force,
+        compression=compression, workers=workers,
+    )  # fmt: skip
 
 
-def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None):
+def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None, workers=None):
     """Run a profile in memory; see :func:`imusim.pipeline.simulate`."""
     from .pipeline import simulate as _simulate
 
-    return _simulate(profile, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s)
+    return _simulate(
+        profile, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s, workers=workers
+    )

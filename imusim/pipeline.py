@@ -297,10 +297,11 @@ def _reporting(chunks, progress):
         progress(len(chunk["truth"]["t"]))
 
 
-def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None):
+def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None, workers=None):
     """Run a profile in memory: the same numbers as the files :func:`generate` writes.
 
-    Parameters are those of :func:`generate` (nothing is written).
+    Parameters are those of :func:`generate` (nothing is written); the truth windows are
+    computed ahead on ``workers`` cores as there.
 
     Returns
     -------
@@ -315,9 +316,11 @@ def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None):
 
     run = plan(profile, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s)
     parts: dict[str, list[dict]] = {}
-    for chunk in run.chunks():
+    for chunk in run.chunks(workers=workers):
         for name, columns in chunk.items():
-            parts.setdefault(name, []).append(columns)
+            # Copies: a window may be memory shared with a worker, which takes the next window
+            # once the window's arrays are let go (imusim.windows).
+            parts.setdefault(name, []).append({c: np.array(v) for c, v in columns.items()})
     frames, row_groups = {}, {}
     for name in [n for n in run.tables if n in parts]:
         pieces = parts[name]

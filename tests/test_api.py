@@ -43,6 +43,23 @@ def test_simulate_equals_generate_plus_load_to_the_last_bit(tmp_path):
     assert m == mem.manifest
 
 
+def test_simulate_on_the_cores_is_simulate_in_one_thread(monkeypatch):
+    """1000 s at 100 Hz: three 40,000-epoch windows, computed by worker processes."""
+    from imusim import windows
+
+    monkeypatch.setattr(windows, "PROCESSES", True)
+    kw = {"imu": "tactical", "seed": 5, "duration_s": 1000}
+    _same(imusim.simulate("car", workers=2, **kw), imusim.simulate("car", workers=1, **kw))
+
+
+def test_the_top_level_generate_takes_the_codec_and_the_workers(tmp_path):
+    kw = {"seed": 1, "duration_s": 30}
+    lz4 = imusim.generate("car", tmp_path / "lz4", workers=2, **kw)
+    plain = imusim.generate("car", tmp_path / "plain", compression="none", workers=1, **kw)
+    _same(imusim.load(lz4), imusim.load(plain))
+    assert (plain / "imu.parquet").stat().st_size > (lz4 / "imu.parquet").stat().st_size
+
+
 def test_to_parquet_writes_the_files_of_generate(tmp_path):
     kw = {"imu": "tactical", "seed": 2, "duration_s": 100}
     a = imusim.generate("aircraft", tmp_path / "a", **kw)

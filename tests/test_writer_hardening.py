@@ -28,7 +28,7 @@ import pytest
 from click.testing import CliRunner
 
 from imusim import dataset as ds
-from imusim import writer
+from imusim import folders, writer
 from imusim.cli import main
 from imusim.sensors.gnss import GNSS_COLUMNS
 
@@ -448,23 +448,23 @@ def test_partial_of_a_live_process_is_never_touched(tmp_path):
     # A lock held by a writer protects it even when its pid looks dead (another pid namespace).
     locked = tmp_path / f".third.imusim-partial-{_dead_pid()}-abcd1234"
     locked.mkdir()
-    fd = writer._lock(locked)
+    fd = folders.lock(locked)
     if fd is None:
         pytest.skip("no file locks on this file system")
     try:
         ds.write_dataset(tmp_path / "car2", _chunks(), {})
         assert locked.is_dir()
     finally:
-        writer._unlock(fd)
+        folders.unlock(fd)
 
 
 def test_partial_whose_pid_was_reused_is_swept(tmp_path):
     """The pid is alive but its process started after the folder last changed: not its writer."""
     stale = tmp_path / f".old.imusim-partial-{os.getpid()}-abcd1234"
     stale.mkdir()
-    if writer._process_start(os.getpid()) is None:
+    if folders._process_start(os.getpid()) is None:
         pytest.skip("process start times are not available here (/proc)")
-    an_hour_before_this_process = writer._process_start(os.getpid()) - 3600
+    an_hour_before_this_process = folders._process_start(os.getpid()) - 3600
     os.utime(stale, (an_hour_before_this_process, an_hour_before_this_process))
     ds.write_dataset(tmp_path / "car", _chunks(), {})
     assert not stale.exists()
@@ -518,13 +518,13 @@ def test_second_interrupt_during_cleanup_does_not_cut_it_short(tmp_path, monkeyp
 def test_interrupt_during_the_final_renames_is_deferred(tmp_path, monkeypatch):
     out = tmp_path / "car"
     _real_dataset(out)
-    real_move = writer._move_into_place
+    real_move = writer.move_into_place
 
     def move(tmp, target, force):
         _send_self(signal.SIGINT)  # between the two renames, the old dataset would be aside
         return real_move(tmp, target, force)
 
-    monkeypatch.setattr(writer, "_move_into_place", move)
+    monkeypatch.setattr(writer, "move_into_place", move)
     with pytest.raises(KeyboardInterrupt):
         ds.write_dataset(out, _chunks(seed=2), {"run": 2}, force=True)
     # The commit ran to its end: the new dataset is complete, the old one gone, nothing aside.

@@ -447,7 +447,7 @@ def check_target(out: str | os.PathLike, fmt: str, force: bool) -> Path:
     if os.fspath(out) == "":
         raise ExportExistsError("the output path is empty; give the folder the export becomes.")
     if not os.path.lexists(target):
-        from ..writer import existing_ancestor
+        from ..folders import existing_ancestor
 
         ancestor = existing_ancestor(target)
         if not ancestor.is_dir():

@@ -46,11 +46,20 @@ def normalize(q):
 
 
 def rotate(q, v):
-    """Rotate vectors v (..., 3) by q: q ⊗ v ⊗ q*, without forming the matrix."""
-    w = q[..., :1]
-    u = q[..., 1:]
-    t = 2.0 * cross(u, v)
-    return v + w * t + cross(u, t)
+    """Rotate vectors v (..., 3) by q: q ⊗ v ⊗ q*, without forming the matrix.
+
+    v + w t + u × t with t = 2 u × v (u the vector part of q), component by component.
+    """
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+    t0 = 2.0 * (y * v2 - z * v1)
+    t1 = 2.0 * (z * v0 - x * v2)
+    t2 = 2.0 * (x * v1 - y * v0)
+    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out[..., 0] = v0 + w * t0 + (y * t2 - z * t1)
+    out[..., 1] = v1 + w * t1 + (z * t0 - x * t2)
+    out[..., 2] = v2 + w * t2 + (x * t1 - y * t0)
+    return out
 
 
 def to_dcm(q):

@@ -510,7 +510,12 @@ def _runs(idx, most=16):
 
 def _path_velocity(s, cg, sg, cp, sp):
     """NED velocity of speed s along heading psi and flight-path angle gamma (their cos, sin)."""
-    return np.stack([s * cg * cp, s * cg * sp, -s * sg], -1)
+    scg = s * cg
+    v = np.empty(np.shape(s) + (3,))
+    v[..., 0] = scg * cp
+    v[..., 1] = scg * sp
+    v[..., 2] = -s * sg
+    return v
 
 
 def _clenshaw(coef, x, idx=None):
@@ -633,29 +638,30 @@ class Trajectory:
         cg, sg = np.cos(gam), np.sin(gam)
         cp, sp = np.cos(psi), np.sin(psi)
         v = _path_velocity(s, cg, sg, cp, sp)
-        a = np.stack(
-            [
-                sd * cg * cp - s * gamd * sg * cp - s * psid * cg * sp,
-                sd * cg * sp - s * gamd * sg * sp + s * psid * cg * cp,
-                -sd * sg - s * gamd * cg,
-            ],
-            -1,
-        )
+        # The derivative of v, with the products it shares computed once (each term is
+        # evaluated as written, left to right: the same numbers as without sharing).
+        sdcg, sgam, spsi = sd * cg, s * gamd, s * psid
+        sgamsg, spsicg = sgam * sg, spsi * cg
+        a = np.empty_like(v)
+        a[:, 0] = sdcg * cp - sgamsg * cp - spsicg * sp
+        a[:, 1] = sdcg * sp - sgamsg * sp + spsicg * cp
+        a[:, 2] = -sd * sg - sgam * cg
         if self.vehicle == "aircraft":
             # Coordinated turn: the lift tilts to supply the centripetal force.
             psidd = self._psi(idx, tau, 2, runs)
-            k = s * psid / earth.G0
+            k = spsi / earth.G0
             roll = np.arctan(k)
             rolld = (sd * psid + s * psidd) / earth.G0 / (1.0 + k * k)
+            cr, sr = np.cos(roll), np.sin(roll)
         else:
             roll = np.zeros_like(s)
-            rolld = roll
+            # A level body: cos 0 and sin 0 as numbers, exactly what the arrays would hold.
+            rolld, cr, sr = 0.0, 1.0, 0.0
         if self._susp is not None:
             return self._suspended(idx, tau, v, a, psi, psid, gam, gamd)
         pitch = gam
-        cr, sr = np.cos(roll), np.sin(roll)
         w = euler_body_rate(psid, gamd, rolld, cg, sg, cr, sr)
-        q = quat.from_euler(psi, pitch, roll)
+        q = quat.from_euler(psi, pitch, roll if self.vehicle == "aircraft" else 0.0)
         return Motion(v, a, q, w, quat.wrap_pi(psi), pitch, roll)
 
     def _suspended(self, idx, tau, v, a, psi, psid, gam, gamd):

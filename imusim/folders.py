@@ -28,6 +28,7 @@ except ImportError:  # pragma: no cover - not on Windows: leftovers are told apa
     fcntl = None
 
 __all__ = [
+    "EXPORT",
     "DatasetExistsError",
     "DatasetWriteError",
     "check_output",
@@ -49,8 +50,11 @@ _MANIFEST_MAX_BYTES = 16 << 20
 # written, ``.<name>.imusim-replaced-<pid>-<random>`` for the replaced one until it is deleted.
 _PARTIAL = "imusim-partial"
 _REPLACED = "imusim-replaced"
+#: The kind of the folders an export (imusim.export) is staged in, ``.<name>.imusim-export-...``.
+EXPORT = "imusim-export"
 _LEFTOVER = re.compile(
-    rf"^\.(?P<name>.*)\.(?P<kind>{_PARTIAL}|{_REPLACED})-(?P<pid>[0-9]+)-[A-Za-z0-9_]+$", re.S
+    rf"^\.(?P<name>.*)\.(?P<kind>{_PARTIAL}|{_REPLACED}|{EXPORT})-(?P<pid>[0-9]+)-[A-Za-z0-9_]+$",
+    re.S,
 )
 _NAME_MAX = 100  # of the output's name inside a leftover's name, which must stay < 255 bytes
 # A process started this long after a leftover folder last changed cannot be the one that wrote
@@ -300,9 +304,10 @@ def remove_created(created: list[Path]) -> None:
             return  # someone put something there: it and the folders above it stay
 
 
-def make_partial(target: Path) -> Path:
-    """Create the hidden folder the dataset is written into, beside ``target``."""
-    prefix = f".{target.name[:_NAME_MAX]}.{_PARTIAL}-{os.getpid()}-"
+def make_partial(target: Path, kind: str = _PARTIAL) -> Path:
+    """Create the hidden folder the dataset (or, ``kind=EXPORT``, the export) is written into,
+    beside ``target``."""
+    prefix = f".{target.name[:_NAME_MAX]}.{kind}-{os.getpid()}-"
     return Path(tempfile.mkdtemp(prefix=prefix, dir=target.parent))
 
 
@@ -415,6 +420,8 @@ def sweep_leftovers(parent: Path) -> None:
                     )
                     continue
                 what = "a replaced dataset"
+            elif m["kind"] == EXPORT:
+                what = "an unfinished export"
             else:
                 what = "an unfinished dataset"
             shutil.rmtree(path, ignore_errors=True)

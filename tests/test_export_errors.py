@@ -319,3 +319,23 @@ export({str(dataset)!r}, "euroc", {str(tmp_path / "out")!r})
     assert proc.wait(timeout=30) == -signal.SIGTERM  # the signal still ends the process
     assert time.monotonic() - started < 30
     assert tree(tmp_path) == []
+
+
+def test_a_live_export_is_never_swept_and_generate_sweeps_dead_ones(dataset, tmp_path):
+    """One sweep for both kinds of folder: by the lock first, then by the pid (folders.py)."""
+    from imusim import folders, generate
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    gone = tmp_path / f".x.imusim-export-{int(dead.stdout)}-abc123"
+    gone.mkdir()
+    # The same dead pid, but locked: a live export on another machine or in another container
+    # sharing the folder, whose pid means nothing here.
+    live = tmp_path / f".y.imusim-export-{int(dead.stdout)}-abc456"
+    live.mkdir()
+    fd = folders.lock(live)
+    try:
+        generate("car", tmp_path / "car", duration_s=2)
+        assert not gone.exists() and live.exists()
+    finally:
+        folders.unlock(fd)

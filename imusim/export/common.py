@@ -17,7 +17,8 @@
   up to its last epoch: memory is bounded by a row group whatever the length of the run.
 - **Atomic output.** :class:`Staging` builds the export in a hidden folder beside the target and
   renames it into place when complete; it replaces only an earlier export of the same format,
-  recognised by the marker file :data:`MARKER` that lists what that export wrote.
+  recognised by the marker file :data:`MARKER` that lists what that export wrote.  The folder is
+  made, locked and swept as a dataset's partial folder is (:mod:`imusim.folders`).
 - **Progress.** :class:`Progress` calls the caller's ``progress(done, total)``, or shows a tqdm
   bar on a terminal, or nothing.
 """
@@ -29,17 +30,15 @@ import datetime as _dt
 import json
 import math
 import os
-import re
 import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .. import earth
+from .. import earth, folders
 from .. import quaternion as quat
 
 __all__ = [
@@ -64,9 +63,6 @@ __all__ = [
 #: every file written (relative paths).  ``--force`` replaces a folder only when this file says
 #: it holds an export of the same format and the folder holds nothing else.
 MARKER = ".imusim-export.json"
-_PARTIAL = "imusim-export"
-_LEFTOVER = re.compile(rf"^\.(?P<name>.*)\.{_PARTIAL}-(?P<pid>[0-9]+)-[A-Za-z0-9_]+$", re.S)
-_NAME_MAX = 100  # of the target's name inside the staging folder's name (< 255 bytes in all)
 _MARKER_MAX_BYTES = 1 << 24  # a real marker of a 10-day KITTI export is ~10 MB
 
 
@@ -447,9 +443,7 @@ def check_target(out: str | os.PathLike, fmt: str, force: bool) -> Path:
     if os.fspath(out) == "":
         raise ExportExistsError("the output path is empty; give the folder the export becomes.")
     if not os.path.lexists(target):
-        from ..folders import existing_ancestor
-
-        ancestor = existing_ancestor(target)
+        ancestor = folders.existing_ancestor(target)
         if not ancestor.is_dir():
             raise ExportExistsError(
                 f"{target} cannot be created: {ancestor} is a file, not a folder. Choose another "
@@ -487,37 +481,6 @@ def check_target(out: str | os.PathLike, fmt: str, force: bool) -> Path:
     return target
 
 
-def _pid_gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except (OverflowError, ValueError):
-        return True  # no process can have that pid
-    except OSError:
-        return False  # alive (another user's) or unknown: keep its folder
-    return False
-
-
-def _sweep_leftovers(parent: Path) -> None:
-    """Remove the staging folders of exports whose process has ended (killed, power loss).
-
-    A folder of a live process is never touched; a reused pid keeps a leftover (the safe way).
-    """
-    try:
-        with os.scandir(parent) as it:
-            found = [
-                (Path(e.path), int(m["pid"]))
-                for e in it
-                if (m := _LEFTOVER.match(e.name)) and e.is_dir(follow_symlinks=False)
-            ]
-    except OSError:
-        return
-    for path, pid in found:
-        if pid != os.getpid() and _pid_gone(pid):
-            shutil.rmtree(path, ignore_errors=True)
-
-
 class Staging:
     """Build an export beside its target and move it into place when complete.
 
@@ -548,6 +511,7 @@ class Staging:
         self.root: Path | None = None
         self.work: Path | None = None
         self._created: list[Path] = []
+        self._lock: int | None = None
         self._committed = False
 
     def __enter__(self) -> Staging:
@@ -556,22 +520,12 @@ class Staging:
         return self
 
     def _make(self) -> None:
-        parent = self.target.parent
-        missing = []
-        p = parent
-        while not os.path.lexists(p) and p != p.parent:
-            missing.append(p)
-            p = p.parent
         try:
-            for d in reversed(missing):
-                try:
-                    os.mkdir(d)
-                except FileExistsError:
-                    continue  # made by someone else meanwhile: not ours to remove
-                self._created.append(d)
-            _sweep_leftovers(parent)
-            prefix = f".{self.target.name[:_NAME_MAX]}.{_PARTIAL}-{os.getpid()}-"
-            self.root = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+            folders.make_parents(self.target, self._created)
+            # The staging folders of exports (and the partial folders of datasets) that died.
+            folders.sweep_leftovers(self.target.parent)
+            self.root = folders.make_partial(self.target, folders.EXPORT)
+            self._lock = folders.lock(self.root)  # this one is live: never swept
         except OSError as exc:
             self._cleanup()
             raise ExportError(
@@ -609,19 +563,19 @@ class Staging:
     def _cleanup(self) -> None:
         if self.root is not None:
             shutil.rmtree(self.root, ignore_errors=True)
-        for d in reversed(self._created):
-            try:
-                os.rmdir(d)
-            except OSError:
-                break  # someone put something there: it and the folders above it stay
+        folders.remove_created(self._created)
 
     def __exit__(self, exc_type, exc, tb) -> None:
         with self._hold():
-            if not self._committed:
-                self._cleanup()
-            elif self.root is not None:
-                # The replaced export (if any) waits in the staging folder: remove both.
-                shutil.rmtree(self.root, ignore_errors=True)
+            try:
+                if not self._committed:
+                    self._cleanup()
+                elif self.root is not None:
+                    # The replaced export (if any) waits in the staging folder: remove both.
+                    shutil.rmtree(self.root, ignore_errors=True)
+            finally:
+                folders.unlock(self._lock)
+                self._lock = None
 
 
 # --------------------------------------------------------------------------------------------

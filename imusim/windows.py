@@ -30,11 +30,18 @@ import numpy as np
 from .interrupt import worker_signals
 from .inverse import COLUMNS, truth_window
 
-__all__ = ["PROCESSES", "truth_windows", "window_workers"]
+__all__ = ["MAX_WORKERS", "PROCESSES", "truth_windows", "window_workers"]
 
 #: Whether the windows are computed in worker processes: None where the platform forks and this
 #: process runs no other thread, False for threads (True forks even beside other threads).
 PROCESSES: bool | None = None
+
+#: Most workers for one run.  The caller's thread applies the sensors in order and each table has
+#: one writer thread, so those bound a run: drive_1h at 1 kHz with the tactical IMU takes 4.7 s
+#: of CPU in the workers against 1.4 s in the caller's thread and 1.2 s in the truth table's
+#: writer (measured with thread_time), so four workers keep up with them.  More would only hold
+#: more windows in memory (two per worker ahead).
+MAX_WORKERS = 4
 
 
 def window_workers() -> int:
@@ -52,7 +59,8 @@ def truth_windows(traj, rate_hz, bounds, workers):
     windows per worker wait (bounded memory), and the workers are stopped when the caller stops
     early.  Callers must not modify the arrays (they may be shared with a worker's slot).
     """
-    if workers <= 1 or len(bounds) <= 1:
+    workers = min(int(workers), MAX_WORKERS, len(bounds))
+    if workers <= 1:
         return (truth_window(traj, rate_hz, k0, k1) for k0, k1 in bounds)
     if _can_fork() if PROCESSES is None else PROCESSES:
         return _forked_windows(traj, rate_hz, bounds, workers)

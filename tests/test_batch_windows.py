@@ -237,3 +237,15 @@ def test_a_failed_write_stops_the_workers_at_once(tmp_path, monkeypatch):
     assert info.value.errno == errno.ENOSPC
     assert not multiprocessing.active_children()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_workers_of_one_run_are_bounded(monkeypatch):
+    """However many cores, one run forks at most MAX_WORKERS workers (their windows are memory)."""
+    monkeypatch.setattr(windows, "PROCESSES", True)
+    traj = plan("car", **RUN).traj
+    bounds = [(k, k + 500) for k in range(0, 6000, 500)]
+    it = windows.truth_windows(traj, 100.0, bounds, 64)
+    next(it)
+    assert len(multiprocessing.active_children()) == windows.MAX_WORKERS
+    it.close()
+    assert not multiprocessing.active_children()

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from .interrupt import worker_signals
+from .windows import frozen_heap
 
 __all__ = [
     "BATCH_FILE",
@@ -172,7 +173,8 @@ class LocalExecutor(Executor):
             # find the task too.
             _TASK = (fn, shared)
             try:
-                pool = mp.get_context("fork").Pool(workers, initializer=worker_signals)
+                with frozen_heap():
+                    pool = mp.get_context("fork").Pool(workers, initializer=worker_signals)
                 try:
                     yield from pool.imap_unordered(_pool_task, items, chunksize=chunk)
                     pool.close()
@@ -305,6 +307,41 @@ def _plan(job: _BatchJob, seed: int):
     return plan(job.profile, seed=seed, rate_hz=job.rate_hz, imu=job.imu, duration_s=job.duration_s)
 
 
+#: Largest truth [bytes] a worker keeps for the runs of a batch.  Every run of a batch has the
+#: same truth (only the seeds differ), so each worker process computes it once: car.yaml's
+#: 104,275 epochs are 22 MB, and a 1 kHz hour (750 MB) is computed run by run instead.
+TRUTH_CACHE_BYTES = 128 << 20
+
+_truth: tuple[Any, list] | None = None  # (the batch it is the truth of, its windows)
+
+
+def _shared_truth(job: _BatchJob, run) -> list | None:
+    """The truth windows of the batch's runs, computed by the first run of this process."""
+    global _truth
+    from .inverse import COLUMNS, truth_window
+    from .pipeline import window_bounds
+
+    rate = run.profile.imu_rate_hz
+    if job.window_workers != 1:
+        return None  # a batch of one run spreads its windows over the cores instead
+    if run.traj.n_epochs(rate) * len(COLUMNS) * 8 > TRUTH_CACHE_BYTES:
+        return None
+    key = (job.profile.model_dump_json(), job.rate_hz, job.imu, job.duration_s)
+    if _truth is None or _truth[0] != key:
+        _truth = None  # another batch's: let it go before this one is computed
+        windows = [truth_window(run.traj, rate, k0, k1) for k0, k1 in window_bounds(run.traj, rate)]
+        for window in windows:
+            for column in window.values():
+                column.flags.writeable = False  # shared by the runs: a sensor must not write
+        _truth = (key, windows)
+    return _truth[1]
+
+
+def _forget_truth() -> None:
+    global _truth
+    _truth = None
+
+
 def _complete(folder: Path, run) -> dict | None:
     """The manifest of the run folder when it is the complete, undamaged run ``run``."""
     from .dataset import DatasetError, check_dataset
@@ -340,7 +377,7 @@ def _batch_run(job: _BatchJob, i: int) -> dict:
         _remove(folder)
     write_dataset(
         folder,
-        run.chunks(workers=job.window_workers),
+        run.chunks(workers=job.window_workers, truth=_shared_truth(job, run)),
         run.manifest,
         tables=run.tables,
         conventions=run.conventions,
@@ -517,10 +554,13 @@ def generate_batch(
         }
         _write_json(out / BATCH_FILE, batch)  # what a rerun compares its request to
         records: dict[int, dict] = {}
-        for _, rec in ex.map_unordered(_batch_run, range(runs), job):
-            records[rec["run"]] = rec
-            if progress is not None:
-                progress(rec)
+        try:
+            for _, rec in ex.map_unordered(_batch_run, range(runs), job):
+                records[rec["run"]] = rec
+                if progress is not None:
+                    progress(rec)
+        finally:
+            _forget_truth()  # computed here when the runs ran in this process
     for entry in listing:
         entry["files"] = records[entry["run"]]["files"]
     batch["complete"] = True

@@ -64,12 +64,19 @@ def dataset_conventions() -> dict:
     return conventions((p.key, p.convention) for p in plugins() if p.convention)
 
 
+def window_bounds(traj: Trajectory, rate_hz: float, chunk_epochs: int = CHUNK_EPOCHS) -> list:
+    """The ``(k0, k1)`` epochs of the streamed windows of a run."""
+    n = traj.n_epochs(rate_hz)
+    return [(k0, min(k0 + chunk_epochs, n)) for k0 in range(0, n, chunk_epochs)]
+
+
 def dataset_chunks(
     traj: Trajectory,
     rate_hz: float,
     chunk_epochs: int = CHUNK_EPOCHS,
     sensors=(),
     workers: int | None = 1,
+    truth=None,
 ):
     """Yield ``{"truth": columns, "imu": columns, ...}`` for consecutive windows of epochs.
 
@@ -77,12 +84,16 @@ def dataset_chunks(
     true bias states are zero.  ``workers`` processes or threads evaluate the truth windows
     ahead (None: the cores, :func:`imusim.windows.window_workers`); the sensors, which carry
     state from window to window (Gauss-Markov biases, quantizer remainders), are applied in
-    order in the caller's thread, so the data do not depend on ``workers``.
+    order in the caller's thread, so the data do not depend on ``workers``.  ``truth`` (the
+    :func:`imusim.inverse.truth_window` of every window of :func:`window_bounds`, read-only)
+    is used instead of computing them: the runs of a batch share one truth.
     """
-    n = traj.n_epochs(rate_hz)
-    bounds = [(k0, min(k0 + chunk_epochs, n)) for k0 in range(0, n, chunk_epochs)]
-    workers = window_workers() if workers is None else int(workers)
-    windows = truth_windows(traj, rate_hz, bounds, workers)
+    bounds = window_bounds(traj, rate_hz, chunk_epochs)
+    if truth is None:
+        workers = window_workers() if workers is None else int(workers)
+        windows = truth_windows(traj, rate_hz, bounds, workers)
+    else:
+        windows = (dict(w) for w in truth)  # the sensors add and replace columns, per run
     for (k0, k1), cols in zip(bounds, windows, strict=True):
         zeros = np.zeros(k1 - k0)
         for name in ("b_a", "b_g"):
@@ -179,9 +190,9 @@ class Plan:
     tables: dict
     conventions: dict
 
-    def chunks(self, chunk_epochs: int = CHUNK_EPOCHS, workers: int | None = 1):
+    def chunks(self, chunk_epochs: int = CHUNK_EPOCHS, workers: int | None = 1, truth=None):
         return dataset_chunks(
-            self.traj, self.profile.imu_rate_hz, chunk_epochs, self.sensors, workers
+            self.traj, self.profile.imu_rate_hz, chunk_epochs, self.sensors, workers, truth
         )
 
 

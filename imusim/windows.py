@@ -18,6 +18,8 @@ itself a pool's worker, threads compute whole windows instead.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import mmap
 import multiprocessing as mp
 import os
@@ -30,7 +32,7 @@ import numpy as np
 from .interrupt import worker_signals
 from .inverse import COLUMNS, truth_window
 
-__all__ = ["MAX_WORKERS", "PROCESSES", "truth_windows", "window_workers"]
+__all__ = ["MAX_WORKERS", "PROCESSES", "frozen_heap", "truth_windows", "window_workers"]
 
 #: Whether the windows are computed in worker processes: None where the platform forks and this
 #: process runs no other thread, False for threads (True forks even beside other threads).
@@ -65,6 +67,21 @@ def truth_windows(traj, rate_hz, bounds, workers):
     if _can_fork() if PROCESSES is None else PROCESSES:
         return _forked_windows(traj, rate_hz, bounds, workers)
     return _threaded_windows(traj, rate_hz, bounds, workers)
+
+
+@contextlib.contextmanager
+def frozen_heap():
+    """Around a fork: the objects this process holds are left out of the children's garbage
+    collections, which would write to them, and so copy every page the children share with it.
+
+    Measured: 100 runs of car.yaml with ``--jobs 2`` take 3-4% less time (gc.freeze, Python's
+    advice for processes that fork without exec).  This process collects them as before.
+    """
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _can_fork() -> bool:
@@ -157,18 +174,19 @@ def _forked_windows(traj, rate_hz, bounds, workers):
     slots = _Slots(ahead + 4, epochs)
     procs, conns = [], []
     try:
-        for _ in range(workers):
-            parent, child = ctx.Pipe()
-            conns.append(parent)
-            p = ctx.Process(
-                target=_worker,
-                args=(child, conns, traj, rate_hz, slots.buffers),
-                name="imusim-window",
-                daemon=True,
-            )
-            p.start()
-            child.close()
-            procs.append(p)
+        with frozen_heap():
+            for _ in range(workers):
+                parent, child = ctx.Pipe()
+                conns.append(parent)
+                p = ctx.Process(
+                    target=_worker,
+                    args=(child, conns, traj, rate_hz, slots.buffers),
+                    name="imusim-window",
+                    daemon=True,
+                )
+                p.start()
+                child.close()
+                procs.append(p)
         pending: deque = deque()  # (index, slot or None) in window order
         sent = 0
 

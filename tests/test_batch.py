@@ -63,6 +63,41 @@ def test_seeds_are_spawned_from_seed_sequence(serial):
     assert not np.array_equal(imu[imu.run == 0].f_x.values, imu[imu.run == 1].f_x.values)
 
 
+def test_every_run_is_the_dataset_generate_writes_with_its_seed(serial, tmp_path):
+    """The runs share one truth, computed once per process: each run is still, byte for byte,
+    what ``imusim generate --seed`` writes alone (which computes its own)."""
+    from imusim.pipeline import generate
+
+    for i in (0, 3):
+        alone = generate("car", tmp_path / f"alone{i}", seed=run_seed(7, i), workers=1, **RUN)
+        assert _digests(serial / run_name(i)) == _digests(alone)
+
+
+def test_the_shared_truth_is_bounded_and_read_only(monkeypatch, tmp_path):
+    from imusim import batch
+
+    seen = []
+    real = batch._shared_truth
+
+    def spy(job, run):
+        got = real(job, run)
+        seen.append(got)
+        return got
+
+    monkeypatch.setattr(batch, "_shared_truth", spy)
+    generate_batch("car", tmp_path / "b", 2, seed=1, jobs=1, **RUN)
+    assert seen[0] is seen[1] is not None  # computed by the first run, used by the second
+    column = seen[0][0]["f_x"]
+    with pytest.raises(ValueError, match="read-only"):
+        column[0] = 0.0
+    assert batch._truth is None  # let go once the batch is written
+    monkeypatch.setattr(batch, "TRUTH_CACHE_BYTES", 1000)
+    seen.clear()
+    generate_batch("car", tmp_path / "c", 2, seed=1, jobs=1, **RUN)
+    assert seen == [None, None]  # too large to keep: each run computes its own
+    assert _digests(tmp_path / "c") == _digests(tmp_path / "b")
+
+
 def test_batch_manifest_lists_the_hashes_of_the_files(serial):
     batch = json.loads((serial / BATCH_FILE).read_text())
     assert batch["complete"] and batch["runs"] == 4

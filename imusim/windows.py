@@ -10,7 +10,7 @@ worker processes into slots of memory shared with this process: each worker eval
 window in cache-sized blocks with a GIL of its own, and the caller receives arrays that are views
 of the slot, with nothing pickled or copied.  A slot is reused once the last array viewing it is
 gone (the writer has encoded it).  Measured on 2 cores, 600 s of drive_1h at 1 kHz with the
-tactical IMU: 0.78 s with two worker processes, 1.03 s with two threads, which share one GIL and
+tactical IMU: 0.75 s with two worker processes, 1.08 s with two threads, which share one GIL and
 whose small steps wait for each other, 1.11 s in one thread (benchmarks/parallel_windows.py).
 Elsewhere, or when this process already runs other threads (forking those is unsafe) or is
 itself a pool's worker, threads compute whole windows instead.

@@ -5,13 +5,14 @@ A window's truth is a pure function of the trajectory and its epochs
 applies the sensors to window k and the writer encodes it; the values are the serial ones, bit
 for bit, and the sensors, which carry state from window to window, still see them in order.
 
-Where the platform forks (Linux, and macOS when asked), the windows are computed by forked
-worker processes into slots of memory shared with this process: each worker evaluates its
-window in cache-sized blocks with a GIL of its own, and the caller receives arrays that are views
-of the slot, with nothing pickled or copied.  A slot is reused once the last array viewing it is
-gone (the writer has encoded it).  Measured on 2 cores, 600 s of drive_1h at 1 kHz with the
-tactical IMU: 0.75 s with two worker processes, 1.08 s with two threads, which share one GIL and
-whose small steps wait for each other, 1.11 s in one thread (benchmarks/parallel_windows.py).
+On Linux (elsewhere only with ``PROCESSES = True``: macOS's system libraries are not all safe in
+a forked child, which is why Python no longer forks there by default), the windows are computed
+by forked worker processes into slots of memory shared with this process: each worker evaluates
+its window in cache-sized blocks with a GIL of its own, and the caller receives arrays that are
+views of the slot, with nothing pickled or copied.  A slot is reused once the last array viewing
+it is gone (the writer has encoded it).  Measured on 2 cores, 600 s of drive_1h at 1 kHz with
+the tactical IMU: 0.75 s with two worker processes, 1.08 s with two threads, which share one GIL
+and whose small steps wait for each other, 1.11 s in one thread (benchmarks/parallel_windows.py).
 Elsewhere, or when this process already runs other threads (forking those is unsafe) or is
 itself a pool's worker, threads compute whole windows instead.
 """
@@ -23,6 +24,7 @@ import gc
 import mmap
 import multiprocessing as mp
 import os
+import sys
 import threading
 import weakref
 from collections import deque
@@ -34,8 +36,8 @@ from .inverse import COLUMNS, truth_window
 
 __all__ = ["MAX_WORKERS", "PROCESSES", "frozen_heap", "truth_windows", "window_workers"]
 
-#: Whether the windows are computed in worker processes: None where the platform forks and this
-#: process runs no other thread, False for threads (True forks even beside other threads).
+#: Whether the windows are computed in worker processes: None on Linux when this process runs no
+#: other thread, False for threads (True forks even beside other threads, or on macOS).
 PROCESSES: bool | None = None
 
 #: Most workers for one run.  The caller's thread applies the sensors in order and each table has
@@ -89,7 +91,7 @@ def _can_fork() -> bool:
     # handler's) could be held for ever in the child.  And a daemonic process (a worker of a
     # multiprocessing pool) may not have children.
     return (
-        "fork" in mp.get_all_start_methods()
+        sys.platform.startswith("linux")
         and threading.active_count() == 1
         and not mp.current_process().daemon
     )

@@ -1,47 +1,29 @@
 """imusim: inertial-navigation test data that navigation engineers can trust.
 
 ``imusim.simulate(profile)`` runs a profile in memory, ``imusim.generate(profile)`` writes it as a
-dataset folder, ``imusim.load(folder)`` reads one back; ``docs/api.md`` documents them.  Heavy
-modules are imported lazily so that ``import imusim`` stays cheap.
+dataset folder, ``imusim.load(folder)`` reads one back; ``docs/api.md`` documents them.  They are
+:func:`imusim.pipeline.simulate`, :func:`imusim.pipeline.generate` and
+:func:`imusim.dataset.load` themselves, imported on first use so that ``import imusim`` stays
+cheap.
 """
 
 __version__ = "0.1.0"
 
 __all__ = ["__version__", "generate", "load", "simulate"]
 
-
-def load(path, verify=True):
-    """Load a dataset folder; see :func:`imusim.dataset.load`."""
-    from .dataset import load as _load
-
-    return _load(path, verify=verify)
+#: The public functions and the module each comes from, imported when first asked for.
+_LAZY = {"generate": "pipeline", "simulate": "pipeline", "load": "dataset"}
 
 
-def generate(
-    profile,
-    out=None,
-    *,
-    seed=0,
-    rate_hz=None,
-    imu=None,
-    duration_s=None,
-    force=False,
-    compression=None,
-    workers=None,
-):
-    """Write a dataset folder from a profile; see :func:`imusim.pipeline.generate`."""
-    from .pipeline import generate as _generate
+def __getattr__(name):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'imusim' has no attribute {name!r}")
+    import importlib
 
-    return _generate(
-        profile, out, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s, force=force,
-        compression=compression, workers=workers,
-    )  # fmt: skip
+    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    globals()[name] = value  # asked for once
+    return value
 
 
-def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None, workers=None):
-    """Run a profile in memory; see :func:`imusim.pipeline.simulate`."""
-    from .pipeline import simulate as _simulate
-
-    return _simulate(
-        profile, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s, workers=workers
-    )
+def __dir__():
+    return sorted({*globals(), *_LAZY})

@@ -61,6 +61,7 @@ from .segments import (
     Turn,
 )
 from .sensors import Run, plugins
+from .userfiles import UserFileError, read_bounded
 from .vibration import Vibration
 
 __all__ = [
@@ -683,27 +684,28 @@ def load_profile(path) -> Profile:
         )
     p = Path(path)
     try:
-        with open(p, "rb") as f:
-            # At most one byte past the limit: /dev/zero or a huge file is never read whole.
-            raw = f.read(MAX_PROFILE_BYTES + 1)
-        if len(raw) > MAX_PROFILE_BYTES:
+        # A regular file only, opened without blocking and never read past the limit: a FIFO,
+        # /dev/zero or a huge file is refused instead of hanging or filling the memory.
+        raw = read_bounded(p, MAX_PROFILE_BYTES)
+    except UserFileError as exc:
+        if "larger than" in str(exc):
             raise ProfileError(
                 source,
                 "",
                 f"larger than {MAX_PROFILE_BYTES >> 20} MiB; a profile is a short YAML file "
                 "(the shipped ones are a few KiB): is this the right file?",
-            )
+            ) from None
+        if str(exc) == "no such file":
+            raise ProfileError(source, "", "no such profile file") from None
+        if str(exc).startswith("is a directory"):
+            raise ProfileError(source, "", "is a directory, not a profile file") from None
+        raise ProfileError(source, "", str(exc)) from None
+    try:
         text = raw.decode("utf-8")
-    except FileNotFoundError:
-        raise ProfileError(source, "", "no such profile file") from None
-    except IsADirectoryError:
-        raise ProfileError(source, "", "is a directory, not a profile file") from None
     except UnicodeDecodeError as exc:
         raise ProfileError(
             source, "", f"not a UTF-8 text file (byte {exc.start} cannot be decoded)"
         ) from None
-    except OSError as exc:
-        raise ProfileError(source, "", f"cannot read the file: {exc.strerror or exc}") from None
     profile = profile_from_text(text, source, p.stem)
     profile._source_sha256 = hashlib.sha256(raw).hexdigest()
     return profile

@@ -16,6 +16,7 @@ same error through :meth:`Profile.error`.
 
 import datetime
 import hashlib
+import os
 import re
 import typing
 from pathlib import Path
@@ -32,6 +33,7 @@ from pydantic import (
     model_validator,
 )
 
+from . import profiles as shipped
 from . import timebase
 from .messages import ProfileError, closest, describe, format_path, num, with_choices
 from .recorded import Recorded
@@ -673,6 +675,9 @@ def profile_from_dict(
 def load_profile(path) -> Profile:
     """Read and validate a profile YAML file; its name defaults to the file's stem.
 
+    ``path`` is a YAML file or, when no file of that name exists, the name of a shipped profile
+    (``"car"`` or ``"car.yaml"``, :mod:`imusim.profiles`), as ``imusim generate --profile`` takes.
+
     Raises :class:`ProfileError` for a missing or unreadable file, malformed YAML (with line and
     column) and any invalid content (with the key path and line).
     """
@@ -683,6 +688,9 @@ def load_profile(path) -> Profile:
             "''", "", "the profile path is empty; give a YAML file such as trajectories/car.yaml"
         )
     p = Path(path)
+    if not os.path.lexists(p):
+        # As the command line does: a path that exists is a path, else a shipped profile's name.
+        p = shipped.path(source) or p
     try:
         # A regular file only, opened without blocking and never read past the limit: a FIFO,
         # /dev/zero or a huge file is refused instead of hanging or filling the memory.

@@ -21,6 +21,7 @@ from .common import (
 
 @main.command()
 @click.option(
+    "-p",
     "--profile",
     "profile_path",
     required=True,

@@ -11,16 +11,21 @@ What a fenced block is, by its info string and its first line (one test per bloc
 - ``sh``, ``bash``, ``console``, ``shell`` whose lines are ``imusim ...`` or
   ``.venv/bin/imusim ...`` (a ``$ `` prompt, ``\\`` continuations and ``#`` comments allowed):
   each line runs, with the installed imusim (``python -m imusim``), and must exit 0, or N when the
-  line carries the comment ``# exit: N``. A shell block none of whose lines starts with imusim is
-  the set-up (the README's quick start and test command): ``.ci/run`` runs those itself.
+  line carries the comment ``# exit: N``. In a ``console`` block only ``$`` lines are commands.
+  A shell block none of whose lines starts with imusim is the set-up (the README's quick start
+  and test command): ``.ci/run`` runs those itself. Any other line in a command block fails.
 - A block whose first line is ``# file: NAME``: written to NAME in the page's folder before the
   blocks after it run (YAML is checked to parse, Python to compile). Any other ``yaml`` block is a
   fragment and must parse; a YAML profile (a mapping with ``vehicle``) must be a file block, so
   that the page runs it.
-- A block fenced ``text`` or without an info string is not run: command synopses with uppercase
-  placeholders (``PROFILE``, ``DIR``), output listings, error messages. A synopsis line
+- A block fenced ``text`` or without an info string is not run (any other info string fails):
+  command synopses with uppercase placeholders (``PROFILE``, ``DIR``), output listings, error
+  messages. A synopsis line
   (``imusim CMD ...``) is checked instead: every option it names is one that ``imusim CMD --help``
-  lists.
+  lists. Indented (unfenced) blocks are formulas and are not read.
+
+The ``file`` blocks of docs/testing.md are pytest files: tests/test_pytest_plugin.py runs them;
+here they are written and compiled.
 
 Each page runs in a fresh temporary folder holding a copy of ``outputs/car``, the dataset that
 the quick start (``imusim generate --profile car.yaml``) writes; it is generated once per session.
@@ -78,8 +83,10 @@ class Block:
             self.kind = "yaml"
         elif self.info in ("", "text") and any(IMUSIM.match(ln) for ln in lines):
             self.kind = "synopsis"
-        else:
+        elif self.info in ("", "text"):
             self.kind = "not run"
+        else:
+            self.kind = "unknown"
 
     @property
     def id(self) -> str:
@@ -213,10 +220,16 @@ class PythonSession:
 # --- commands --------------------------------------------------------------------------------
 
 
-def command_lines(text: str) -> list[tuple[str, int]]:
-    """``(command, expected exit status)`` of each imusim command of a block."""
+def command_lines(text: str, console: bool = False) -> list[tuple[str, int]]:
+    """``(command, expected exit status)`` of each imusim command of a block.
+
+    In a ``console`` block only the lines after a ``$`` prompt are commands (the others are
+    their output).
+    """
     joined, pending = [], ""
     for raw in text.splitlines():
+        if console and not pending and not re.match(r"^\s*\$\s", raw):
+            continue
         if raw.rstrip().endswith("\\"):
             pending += raw.rstrip()[:-1] + " "
             continue
@@ -287,12 +300,14 @@ class Page:
             return None
         if block.kind == "synopsis":
             return check_synopsis(block)
+        if block.kind == "unknown":
+            return f"unknown fence '{block.info}': fence a block that is not run as text"
         if block.kind == "commands":
             return self._commands(block)
         return self._python(block)
 
     def _commands(self, block: Block) -> str | None:
-        for line, status in command_lines(block.text):
+        for line, status in command_lines(block.text, console=block.info == "console"):
             r = run_command(line, self.cwd)
             if r.returncode != status:
                 return (
@@ -387,6 +402,7 @@ def test_every_page_is_covered():
     """The harness finds the blocks of every page, and no tested block is of an unknown kind."""
     assert {b.page for b in TESTED} >= {ROOT / "README.md", ROOT / "docs" / "api.md"}
     assert {b.kind for b in TESTED} <= {"python", "commands", "file", "yaml", "synopsis"}
+    assert [b.id for b in ALL if b.kind == "unknown"] == []
 
 
 @pytest.mark.parametrize(
@@ -418,6 +434,11 @@ def test_command_lines_read_prompts_continuations_and_exit_statuses():
     assert [(shlex.split(c, comments=True), status) for c, status in command_lines(text)] == [
         (["imusim", "generate", "-p", "car", "--duration", "10", "--seed", "3"], 0),
         (["imusim", "verify", "outputs/car"], 1),
+    ]
+    console = "$ imusim profiles\ncar  car  1045 s\n$ .venv/bin/imusim verify outputs/car\n"
+    assert command_lines(console, console=True) == [
+        ("imusim profiles", 0),
+        (".venv/bin/imusim verify outputs/car", 0),
     ]
 
 

@@ -32,6 +32,8 @@ from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
 from .motion import Motion, euler_body_rate, euler_rate_derivative
+from .recorded_io import RecordedFileError, read_euroc, read_kitti, read_table, table_samples
+from .recorded_io import validate as _validate
 from .schema import Model, NonNegative, Positive, Real
 
 __all__ = [
@@ -48,7 +50,6 @@ __all__ = [
 _K = 5
 _ANGLES = ("roll", "pitch", "yaw")
 _QUAT = ("q_w", "q_x", "q_y", "q_z")
-_TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 
 
 class Origin(Model):
@@ -76,24 +77,18 @@ class Recorded(Model):
 
 
 def _fail(source, path, message):
-    raise ProfileError(source, path, message)
+    # The profile names the file and turns this into its one-paragraph ProfileError.
+    raise RecordedFileError(message, key=path)
 
 
-def _kitti(folder: Path, source):
+def _kitti(folder: Path):
     """KITTI raw OxTS folder: oxts/timestamps.txt and oxts/data/*.txt (lat lon alt roll pitch yaw
     first).  KITTI: roll positive left side up, pitch positive front down, yaw from east
-    counter-clockwise; converted to NED z-y-x angles."""
+    counter-clockwise; converted to NED z-y-x angles.  Returns ``(samples, located)``."""
     root = folder / "oxts" if (folder / "oxts").is_dir() else folder
-    stamps = (root / "timestamps.txt").read_text().split("\n")
-    stamps = [s.strip() for s in stamps if s.strip()]
-    t = np.array([np.datetime64(s.replace(" ", "T")[:29]) for s in stamps], dtype="datetime64[ns]")
-    t = (t - t[0]).astype(np.int64) * 1e-9
-    rows = [np.loadtxt(p)[:6] for p in sorted((root / "data").glob("*.txt"))]
-    if len(rows) != len(t):
-        _fail(source, "trajectory.file", f"{len(t)} timestamps but {len(rows)} OxTS data files")
-    d = np.array(rows)
-    return {
-        "t": t,
+    ns, d, where = read_kitti(root)
+    samples = {
+        "t": ns * 1e-9,
         "lat": np.radians(d[:, 0]),
         "lon": np.radians(d[:, 1]),
         "alt": d[:, 2],
@@ -101,12 +96,14 @@ def _kitti(folder: Path, source):
         "pitch": -d[:, 4],
         "yaw": 0.5 * math.pi - d[:, 5],
     }
+    return samples, where
 
 
 def _euroc(path: Path, origin: Origin | None, source):
     """EuRoC state_groundtruth_estimate0/data.csv: ns timestamps, p_RS_R [m], q_RS (w, x, y, z).
 
     The R frame is taken as east-north-up at ``origin``; the body frame stays the sensor's.
+    Returns ``(samples, located)``.
     """
     if origin is None:
         _fail(
@@ -114,9 +111,8 @@ def _euroc(path: Path, origin: Origin | None, source):
         )
     if path.is_dir():
         path = next(path.rglob("state_groundtruth_estimate0/data.csv"), path / "data.csv")
-    d = np.loadtxt(path, delimiter=",", comments="#")
     # Nanoseconds since 1970 (~1.4e18) lose 256 ns in float64: difference them as integers.
-    ns = np.loadtxt(path, delimiter=",", comments="#", usecols=0, dtype=np.int64)
+    d, ns, where = read_euroc(path)
     t = (ns - ns[0]).astype(float) * 1e-9
     lat0, lon0 = math.radians(origin.lat_deg), math.radians(origin.lon_deg)
     R_M, R_N = (float(r) for r in earth.radii(lat0))
@@ -130,140 +126,52 @@ def _euroc(path: Path, origin: Origin | None, source):
         "lon": lon0 + e / ((R_N + origin.alt_m) * math.cos(lat0)),
         "alt": origin.alt_m + u,
         **{k: q[:, i] for i, k in enumerate(_QUAT)},
-    }
+    }, where
 
 
-def _table(path: Path, fmt):
-    if fmt in ("parquet", "imusim") or (fmt == "auto" and path.suffix == ".parquet"):
-        import pyarrow.parquet as pq
+def _read(spec: Recorded, base: Path | None):
+    """``(samples, located)`` of the file ``spec`` names; raises :class:`RecordedFileError`.
 
-        table = pq.read_table(path)
-        return {name: table.column(name).to_numpy().astype(float) for name in table.column_names}
-    import csv
-
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    header = [h.strip().lstrip("#").strip() for h in rows[0]]
-    body = rows[1:]
-    out = {}
-    for j, name in enumerate(header):
-        col = np.empty(len(body))
-        for i, r in enumerate(body):
-            try:
-                col[i] = float(r[j])
-            except (ValueError, IndexError):
-                col[i] = np.nan
-        out[name] = col
-    return out
+    The format is what the profile says; ``auto`` reads a folder with ``oxts/`` as KITTI and a
+    file as Parquet or CSV by its content (see :func:`imusim.recorded_io.read_table`).  Which
+    columns and units are used is the profile's or the file's, never a guess from the column
+    names (:func:`imusim.recorded_io.table_samples`).
+    """
+    path = Path(spec.file)
+    if base is not None and not path.is_absolute():
+        path = base / path
+    fmt = spec.format
+    try:
+        is_dir, exists = path.is_dir(), path.exists() or path.is_symlink()
+        kitti = fmt == "kitti" or (fmt == "auto" and is_dir and (path / "oxts").is_dir())
+    except OSError as exc:
+        raise RecordedFileError(f"cannot be looked at ({exc.strerror or exc})", path) from None
+    if not exists:
+        raise RecordedFileError("no such file or folder", path)
+    if kitti:
+        return _kitti(path)
+    if fmt == "euroc":
+        return _euroc(path, spec.origin, "<profile>")
+    if is_dir:
+        raise RecordedFileError(
+            "is a folder, but not a KITTI drive (no oxts/ folder with timestamps.txt and data/); "
+            "name a CSV or Parquet file, or a folder with format: kitti or euroc",
+            path,
+        )
+    return table_samples(read_table(path, fmt), spec, fmt)
 
 
 def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     """The samples of a recorded trajectory, in imusim units: t [s from the first sample],
-    lat, lon [rad], alt [m], and roll/pitch/yaw [rad] or q_w..q_z (q_b^n), if recorded."""
-    path = Path(spec.file)
-    if base is not None and not path.is_absolute():
-        path = base / path
-    if not path.exists():
-        _fail(source, "trajectory.file", f"no such file or folder: {str(path)!r}")
-    fmt = spec.format
-    if fmt == "kitti" or (fmt == "auto" and path.is_dir() and (path / "oxts").is_dir()):
-        return _kitti(path, source)
-    if fmt == "euroc":
-        return _euroc(path, spec.origin, source)
-    raw = _table(path, fmt)
-    if fmt == "imusim" or (fmt == "auto" and "q_w" in raw and "lat" in raw and not spec.columns):
-        # imusim truth.parquet: radians and seconds.
-        keep = ("t", "lat", "lon", "alt", *_QUAT)
-        out = {k: raw[k] for k in keep if k in raw}
-        out["t"] = out["t"] - out["t"][0]
-        return out
-    names = {k: spec.columns.get(k, k) for k in ("t", "lat", "lon", "alt", *_ANGLES, *_QUAT)}
-    for key in ("t", "lat", "lon", "alt"):
-        if names[key] not in raw:
-            _fail(
-                source,
-                f"trajectory.columns.{key}",
-                f"the file has no column {names[key]!r} for {key} (columns: "
-                f"{', '.join(raw) or 'none'}); map it with columns: {{{key}: <name>}}",
-            )
-    ang = math.pi / 180.0 if spec.angle_unit == "deg" else 1.0
-    t = raw[names["t"]] * _TIME_SCALE[spec.time_unit]
-    out = {
-        "t": t - t[0],
-        "lat": raw[names["lat"]] * ang,
-        "lon": raw[names["lon"]] * ang,
-        "alt": raw[names["alt"]],
-    }
-    if all(names[k] in raw for k in _QUAT):
-        out.update({k: raw[names[k]] for k in _QUAT})
-    elif all(names[k] in raw for k in _ANGLES):
-        out.update({k: raw[names[k]] * ang for k in _ANGLES})
-    return out
+    lat, lon [rad], alt [m], and roll/pitch/yaw [rad] or q_w..q_z (q_b^n), if recorded.
 
-
-def _check(samples, spec, source):
-    """Refuse non-finite values, time not increasing, gaps and jumps, naming the row."""
-    t = samples["t"]
-    where = "trajectory.file"
-    if len(t) < _K + 1:
-        _fail(source, where, f"{len(t)} samples; a quintic spline needs at least {_K + 1}")
-    for name, col in samples.items():
-        bad = np.nonzero(~np.isfinite(col))[0]
-        if bad.size:
-            _fail(
-                source, where, f"row {int(bad[0])}: {name} is not a finite number ({col[bad[0]]})"
-            )
-    dt = np.diff(t)
-    bad = np.nonzero(dt <= 0.0)[0]
-    if bad.size:
-        i = int(bad[0]) + 1
-        _fail(
-            source,
-            where,
-            f"row {i}: time goes backwards or repeats (t = {t[i]:.9g} s after {t[i - 1]:.9g} s)",
-        )
-    bad = np.nonzero(dt > spec.max_gap_s)[0]
-    if bad.size:
-        i = int(bad[0]) + 1
-        _fail(
-            source,
-            where,
-            f"row {i}: a gap of {dt[i - 1]:.6g} s (t = {t[i - 1]:.9g} -> {t[i]:.9g} s) is longer "
-            f"than max_gap_s = {spec.max_gap_s:g} s",
-        )
-    lat = samples["lat"]
-    if np.any(np.abs(lat) > math.radians(89.0)):
-        i = int(np.nonzero(np.abs(lat) > math.radians(89.0))[0][0])
-        _fail(source, where, f"row {i}: latitude {math.degrees(lat[i]):.6g} deg beyond +-89 deg")
-    R_M, R_N = earth.radii(lat[:-1])
-    step = np.hypot(
-        np.diff(lat) * R_M,
-        (np.remainder(np.diff(samples["lon"]) + math.pi, 2 * math.pi) - math.pi)
-        * R_N
-        * np.cos(lat[:-1]),
-    )
-    step = np.hypot(step, np.diff(samples["alt"]))
-    bad = np.nonzero(step > spec.max_speed_mps * dt)[0]
-    if bad.size:
-        i = int(bad[0]) + 1
-        _fail(
-            source,
-            where,
-            f"row {i}: the position jumps {step[i - 1]:.6g} m in {dt[i - 1]:.6g} s (faster than "
-            f"max_speed_mps = {spec.max_speed_mps:g} m/s)",
-        )
-    q = _attitude_quaternions(samples)
-    if q is not None:
-        turn = quat.angle_between(q[:-1], q[1:])
-        bad = np.nonzero(turn > math.radians(spec.max_rate_dps) * dt)[0]
-        if bad.size:
-            i = int(bad[0]) + 1
-            _fail(
-                source,
-                where,
-                f"row {i}: the attitude jumps {math.degrees(turn[i - 1]):.6g} deg in "
-                f"{dt[i - 1]:.6g} s (faster than max_rate_dps = {spec.max_rate_dps:g} deg/s)",
-            )
+    Raises a one-paragraph :class:`ProfileError` for a file that cannot be read; the samples
+    are not yet checked (:func:`load_recorded` checks them).
+    """
+    try:
+        return _read(spec, base)[0]
+    except RecordedFileError as exc:
+        raise exc.profile_error(source) from None
 
 
 def _attitude_quaternions(samples):
@@ -462,8 +370,11 @@ def load_recorded(
     spec: Recorded, vehicle: str, source="<profile>", base=None, gravity_constant=None
 ) -> RecordedTrajectory:
     """Read, check and fit a recorded trajectory (raises a one-paragraph ProfileError)."""
-    samples = read_samples(spec, source, base)
-    _check(samples, spec, source)
+    try:
+        samples, where = _read(spec, base)
+        _validate(samples, spec, where)
+    except RecordedFileError as exc:
+        raise exc.profile_error(source) from None
     try:
         return RecordedTrajectory(
             samples,

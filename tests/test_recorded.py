@@ -111,8 +111,10 @@ def test_imusim_truth_parquet_reproduces_the_truth(tmp_path):
     }
     traj = build_trajectory(profile_from_dict(d))
     c = ideal_imu(traj, traj.epoch_times(100))
+    # A bare table, without the unit metadata of a dataset's truth.parquet: the profile says
+    # what it is (auto would read its angles in the default degrees).
     pq.write_table(pa.table(c), tmp_path / "truth.parquet")
-    rt = load_recorded(Recorded(file=str(tmp_path / "truth.parquet")), "car")
+    rt = load_recorded(Recorded(file=str(tmp_path / "truth.parquet"), format="imusim"), "car")
     assert rt.attitude_recorded
     t = np.linspace(0.0, traj.duration, 20_001)
     la, lo, al = traj.position(t)
@@ -180,10 +182,11 @@ def _csv(tmp_path, t, lat, lon, alt):
 @pytest.mark.parametrize(
     ("edit", "fragment"),
     [
-        (lambda d: d["t"].__setitem__(7, d["t"][6] - 0.05), "row 7: time goes backwards"),
-        (lambda d: d["t"].__setitem__(slice(9, None), d["t"][9:] + 5.0), "row 9: a gap of 5.1 s"),
-        (lambda d: d["lat"].__setitem__(12, d["lat"][12] + 0.1), "row 12: the position jumps"),
-        (lambda d: d["alt"].__setitem__(4, np.nan), "row 4: alt is not a finite number"),
+        # sample i (0-based) is on line i + 2 of the file: line 1 is the header
+        (lambda d: d["t"].__setitem__(7, d["t"][6] - 0.05), "line 9: time goes backwards"),
+        (lambda d: d["t"].__setitem__(slice(9, None), d["t"][9:] + 5.0), "line 11: a gap of 5.1"),
+        (lambda d: d["lat"].__setitem__(12, d["lat"][12] + 0.1), "line 14: the position jumps"),
+        (lambda d: d["alt"].__setitem__(4, np.nan), "line 6: alt is not a finite number"),
     ],
 )
 def test_bad_samples_are_refused(tmp_path, edit, fragment):
@@ -198,7 +201,8 @@ def test_bad_samples_are_refused(tmp_path, edit, fragment):
     with pytest.raises(ProfileError) as exc:
         load_recorded(_csv(tmp_path, d["t"], d["lat"], d["lon"], d["alt"]), "car", source="p.yaml")
     text = str(exc.value)
-    assert text.startswith("p.yaml: trajectory.file: ") and fragment in text, text
+    assert text.startswith(f"p.yaml: trajectory.file: {tmp_path / 'bad.csv'}: ") and fragment in text
+
     assert "\n" not in text
 
 

@@ -1,0 +1,667 @@
+"""Reading and checking a user's recorded trajectory file: bounded, located, one error type.
+
+:mod:`imusim.recorded` turns samples into a truth; this module is everything before that which
+touches the user's file.  Every file is opened through :func:`imusim.userfiles.read_bounded`
+(a regular file of at most :data:`MAX_TRAJECTORY_BYTES`, never a FIFO or a device, so no read
+hangs or exhausts the machine); every parser keeps, for each sample, the 1-based line (text) or
+row (Parquet) where the user sees it; :func:`validate` is the one check after parsing, shared by
+all formats (shape, finiteness, strictly increasing time, physical ranges, unit quaternions,
+gaps and jumps); and every problem is one :class:`RecordedFileError`, which the profile turns
+into the one-paragraph :class:`imusim.messages.ProfileError` naming the file, the key and the
+line.
+
+Units are never guessed: a unit the file states (a Parquet field's ``unit`` metadata, as in an
+imusim ``truth.parquet``; a CSV header ``lat [rad]``, as ``imusim export csv`` writes) is used,
+else the profile's ``angle_unit`` / ``time_unit`` (or the format's, ``imusim``: radians and
+seconds).  When the file states one unit and the profile explicitly another, the file is
+refused with both named.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import quaternion as quat
+from .messages import ProfileError
+from .segments import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S
+from .userfiles import UserFileError, read_bounded
+
+__all__ = [
+    "MAX_OXTS_FILES",
+    "MAX_TRAJECTORY_BYTES",
+    "Located",
+    "RecordedFileError",
+    "Table",
+    "read_euroc",
+    "read_kitti",
+    "read_table",
+    "table_samples",
+    "validate",
+]
+
+#: Largest trajectory file read [bytes]: 256 MiB, some 3 million CSV rows of time, position and
+#: quaternion (a day at 30 Hz) -- far more than a spline fit of one run needs.
+MAX_TRAJECTORY_BYTES = 256 * 2**20
+#: Largest Parquet content once decompressed [bytes]: a small file cannot unpack into more.
+MAX_PARQUET_UNPACKED_BYTES = 1024 * 2**20
+#: Largest KITTI OxTS data file [bytes] (one line of 30 numbers is ~300 bytes).
+MAX_OXTS_FILE_BYTES = 64 * 2**10
+#: Most KITTI OxTS data files read: 27 hours at KITTI's 10 Hz.
+MAX_OXTS_FILES = 1_000_000
+#: Smallest number of samples: a quintic spline needs six.
+MIN_SAMPLES = 6
+#: Largest |1 - |q|| of a recorded quaternion; a file's rounding to 6 digits is 1e-6.
+QUAT_NORM_TOL = 1e-3
+#: Longitude range [deg]: both the -180..180 and the 0..360 conventions.
+LON_RANGE_DEG = (-180.0, 360.0)
+#: Largest |roll| and |yaw| [rad]: roll within one turn; yaw unwrapped over up to ~1600 turns.
+ROLL_LIMIT_RAD = 2 * math.pi
+YAW_LIMIT_RAD = 1e4
+#: Largest |pitch| [deg]: z-y-x Euler angles are singular at 90 deg.
+PITCH_LIMIT_DEG = 85.0
+
+ANGLES = ("roll", "pitch", "yaw")
+QUAT = ("q_w", "q_x", "q_y", "q_z")
+_ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
+_TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+_UNIT_WORDS = {"degrees": "deg", "degree": "deg", "radians": "rad", "radian": "rad", "sec": "s"}
+_HEADER_UNIT = re.compile(r"^(.*?)\s*\[([^\[\]]*)\]$")
+
+
+class RecordedFileError(ValueError):
+    """A recorded trajectory file that cannot be used: what is wrong, where, and which key.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong and what is allowed, in words.
+    file : Path, optional
+        The file (inside a KITTI or EuRoC folder: the file itself) that is wrong.
+    where : str, optional
+        Where in it, as the user sees it (``"line 9"``, ``"row 8"``).
+    key : str
+        The profile key the user changes to fix it (``trajectory.file`` unless a mapping,
+        unit or origin is at fault).
+    """
+
+    def __init__(self, message, file=None, where=None, key="trajectory.file"):
+        self.message, self.file, self.where, self.key = str(message), file, where, key
+        super().__init__(self.text())
+
+    def text(self) -> str:
+        """``"<file>: <where>: <message>"`` (the parts that are known)."""
+        head = ": ".join(str(p) for p in (self.file, self.where) if p is not None)
+        return f"{head}: {self.message}" if head else self.message
+
+    def profile_error(self, source) -> ProfileError:
+        """The one-paragraph profile error of this problem."""
+        return ProfileError(source, self.key, " ".join(self.text().split()))
+
+
+@dataclass
+class Located:
+    """Where each sample is in the user's file: ``label`` (``line``, ``row``) and its number."""
+
+    file: Path
+    label: str
+    numbers: np.ndarray
+    names: list[str] | None = None
+    #: How the angles were read, for a range error (a CSV in radians read as degrees).
+    angles: str = ""
+
+    def at(self, i: int) -> str:
+        """Where sample ``i`` (0-based) is, as the user finds it."""
+        text = f"{self.label} {int(self.numbers[i])}"
+        return f"{text} ({self.names[i]})" if self.names is not None else text
+
+    def error(self, i, message, key="trajectory.file") -> RecordedFileError:
+        return RecordedFileError(message, self.file, self.at(i), key)
+
+
+def _read(path: Path, limit=MAX_TRAJECTORY_BYTES) -> bytes:
+    try:
+        return read_bounded(path, limit)
+    except UserFileError as exc:
+        raise RecordedFileError(f"{exc}", path) from None
+
+
+def _text(raw: bytes, path: Path) -> str:
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        hint = " (it starts like a Parquet file: set format: parquet)" * raw.startswith(b"PAR1")
+        raise RecordedFileError(
+            f"is not UTF-8 text (byte {exc.start + 1:,}){hint}; a CSV file is text",
+            path,
+            f"line {line}",
+        ) from None
+
+
+def _csv_rows(text: str, path: Path, comments=False):
+    """Header and data rows of a comma-separated text, with each data row's 1-based line.
+
+    Blank lines are skipped; with ``comments``, lines starting with ``#`` are too, the first of
+    them before any data being the header (EuRoC's ``#timestamp,...``).
+    """
+    header, rows, lines = None, [], []
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        for fields in reader:
+            if not fields or all(not f.strip() for f in fields):
+                continue
+            first = fields[0].lstrip()
+            if header is None and not rows and (not comments or first.startswith("#")):
+                header = [f.strip().lstrip("#").strip() for f in fields]
+            elif not (comments and first.startswith("#")):
+                rows.append(fields)
+                lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise RecordedFileError(
+            f"is not a readable CSV ({exc})", path, f"line {reader.line_num + 1}"
+        ) from None
+    return header, rows, np.array(lines, dtype=np.int64)
+
+
+def _floats(cells, where: Located, name: str, integer=False):
+    """A column of text cells as float64, naming the first cell that is no number.
+
+    With ``integer``, int64 if every cell is an integer of magnitude below 2**62 (so that
+    differences cannot overflow), else None.
+    """
+    arr = np.array(cells, dtype=np.str_)
+    if integer:
+        try:
+            out = arr.astype(np.int64)
+        except (ValueError, OverflowError):
+            return None
+        return out if out.size == 0 or np.abs(out).max() < 2**62 else None
+    try:
+        return arr.astype(np.float64)
+    except (ValueError, OverflowError):
+        pass
+    out = np.empty(len(cells))
+    for i, c in enumerate(cells):  # only on the error path: find the first bad cell
+        try:
+            out[i] = float(c)
+        except (ValueError, OverflowError):
+            raise where.error(i, f"{name} is {c.strip()[:40]!r}, not a number") from None
+    return out
+
+
+class Table:
+    """The columns of a CSV or Parquet file: names, the units the file states, numbers on demand.
+
+    ``column(name)`` converts one column (only the columns used are converted, so another
+    column may hold text); a cell that is not a number is refused at its line or row.
+    """
+
+    def __init__(self, file, names, units, where, getter):
+        self.file, self.names, self.units, self.where = file, names, units, where
+        self._get = getter
+
+    def column(self, name: str) -> np.ndarray:
+        return self._get(name, False)
+
+    def integers(self, name: str) -> np.ndarray | None:
+        """The column as int64 if every cell is an integer below 2**62, else None (so that ns
+        stamps since 1970 are differenced exactly)."""
+        return self._get(name, True)
+
+
+def _unique(names, path):
+    seen = {}
+    for j, n in enumerate(names):
+        if n in seen:
+            raise RecordedFileError(
+                f"the column {n!r} appears twice (columns {seen[n] + 1} and {j + 1}); name "
+                "each column once",
+                path,
+            )
+        seen[n] = j
+
+
+def _unit_of(text):
+    u = text.strip()
+    return _UNIT_WORDS.get(u.lower(), u) if u else None
+
+
+def _csv_table(path: Path, raw: bytes) -> Table:
+    header, rows, lines = _csv_rows(_text(raw, path), path)
+    if header is None:
+        raise RecordedFileError("is empty; a CSV needs a header line and data lines", path)
+    names, units = [], {}
+    for h in header:
+        m = _HEADER_UNIT.match(h)
+        name = m.group(1).strip() if m else h
+        names.append(name)
+        if m:
+            units[name] = _unit_of(m.group(2))
+    _unique(names, path)
+    where = Located(path, "line", lines)
+    for i, r in enumerate(rows):
+        if len(r) != len(names):
+            raise where.error(
+                i, f"{len(r)} fields, but the header (line 1) names {len(names)} columns"
+            )
+
+    def get(name, integer):
+        j = names.index(name)
+        return _floats([r[j] for r in rows], where, name, integer)
+
+    return Table(path, names, units, where, get)
+
+
+def _parquet_table(path: Path, raw: bytes) -> Table:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(pa.BufferReader(raw))
+        meta = pf.metadata
+        unpacked = sum(meta.row_group(i).total_byte_size for i in range(meta.num_row_groups))
+        schema = pf.schema_arrow
+    except Exception as exc:  # pyarrow's errors on a damaged file are not one closed set
+        raise RecordedFileError(
+            f"is not a readable Parquet file ({str(exc).splitlines()[0][:160]})", path
+        ) from None
+    if unpacked > MAX_PARQUET_UNPACKED_BYTES:
+        raise RecordedFileError(
+            f"unpacks to {unpacked:,} bytes, more than the {MAX_PARQUET_UNPACKED_BYTES:,} read "
+            "at most",
+            path,
+        )
+    names = list(schema.names)
+    _unique(names, path)
+    units = {}
+    for field in schema:
+        u = (field.metadata or {}).get(b"unit")
+        if u is not None:
+            units[field.name] = _unit_of(u.decode("utf-8", "replace"))
+    where = Located(path, "row", np.arange(1, meta.num_rows + 1, dtype=np.int64))
+
+    def get(name, integer):
+        ftype = schema.field(name).type
+        if not (pa.types.is_integer(ftype) or pa.types.is_floating(ftype)):
+            raise RecordedFileError(f"the column {name!r} holds {ftype}, not numbers", path)
+        if integer and not pa.types.is_integer(ftype):
+            return None
+        try:
+            col = pf.read(columns=[name]).column(0)
+        except Exception as exc:  # a damaged page: the same as a damaged footer
+            raise RecordedFileError(
+                f"is not a readable Parquet file ({str(exc).splitlines()[0][:160]})", path
+            ) from None
+        if len(col) != meta.num_rows:
+            raise RecordedFileError(f"the column {name!r} has {len(col)} rows", path)
+        if col.null_count:
+            i = int(np.nonzero(col.is_null().to_numpy(zero_copy_only=False))[0][0])
+            raise where.error(i, f"{name} is empty (null), not a number")
+        values = col.to_numpy()
+        if integer:
+            big = values.size and np.abs(values.astype(np.float64)).max() >= 2**62
+            return None if big else values.astype(np.int64)
+        return values.astype(np.float64)
+
+    return Table(path, names, units, where, get)
+
+
+def read_table(path: Path, fmt: str) -> Table:
+    """The CSV or Parquet table of ``path`` (``fmt``: csv, parquet, imusim or auto).
+
+    ``auto`` and ``imusim`` read a file that starts with Parquet's magic bytes, or is named
+    ``.parquet``, as Parquet, anything else as CSV; ``csv`` and ``parquet`` are taken as said.
+    """
+    raw = _read(path)
+    parquet = fmt == "parquet" or (
+        fmt in ("auto", "imusim") and (raw.startswith(b"PAR1") or path.suffix == ".parquet")
+    )
+    return _parquet_table(path, raw) if parquet else _csv_table(path, raw)
+
+
+def _angle_unit(table: Table, spec, fmt, name):
+    """The unit of angle column ``name``: the file's if it states one, else the profile's."""
+    said = "angle_unit" in spec.model_fields_set
+    default = "rad" if fmt == "imusim" and not said else spec.angle_unit
+    stated = table.units.get(name)
+    if stated is None:
+        return _ANGLE_UNITS[default]
+    if stated not in _ANGLE_UNITS:
+        raise RecordedFileError(
+            f"the column {name!r} states the unit {stated!r}; an angle is in deg or rad",
+            table.file,
+        )
+    if (said or fmt == "imusim") and stated != default:
+        given = f"angle_unit: {default}" if said else "format: imusim (radians)"
+        raise RecordedFileError(
+            f"the file states the column {name!r} in {stated}, but the profile says {given}; "
+            f"remove the profile's setting or correct the file",
+            table.file,
+            key="trajectory.angle_unit" if said else "trajectory.format",
+        )
+    return _ANGLE_UNITS[stated]
+
+
+def _time_scale(table: Table, spec, fmt, name):
+    said = "time_unit" in spec.model_fields_set
+    stated = table.units.get(name)
+    if stated is None:
+        return _TIME_UNITS[spec.time_unit]
+    if stated not in _TIME_UNITS:
+        raise RecordedFileError(
+            f"the column {name!r} states the unit {stated!r}; time is in s, ms, us or ns",
+            table.file,
+        )
+    if said and stated != spec.time_unit:
+        raise RecordedFileError(
+            f"the file states the column {name!r} in {stated}, but the profile says "
+            f"time_unit: {spec.time_unit}; remove the profile's setting or correct the file",
+            table.file,
+            key="trajectory.time_unit",
+        )
+    return _TIME_UNITS[stated]
+
+
+def table_samples(table: Table, spec, fmt):
+    """Samples in imusim units from a table, with the profile's column mapping.
+
+    Returns ``(samples, located)``: t [s from the first sample], lat, lon [rad], alt [m], and
+    q_w..q_z (if all four columns are there) or roll, pitch, yaw [rad] (if all three are).
+    """
+    for key, col in spec.columns.items():
+        if col not in table.names:
+            raise RecordedFileError(
+                f"the file has no column {col!r} (columns: {', '.join(table.names) or 'none'})",
+                table.file,
+                key=f"trajectory.columns.{key}",
+            )
+    names = {k: spec.columns.get(k, k) for k in ("t", "lat", "lon", "alt", *ANGLES, *QUAT)}
+    for key in ("t", "lat", "lon", "alt"):
+        if names[key] not in table.names:
+            raise RecordedFileError(
+                f"the file has no column {names[key]!r} for {key} (columns: "
+                f"{', '.join(table.names) or 'none'}); map it with columns: {{{key}: <name>}}",
+                table.file,
+                key=f"trajectory.columns.{key}",
+            )
+    if len(table.where.numbers) == 0:
+        raise RecordedFileError(
+            f"has no data {table.where.label}s, only the column names; a recorded trajectory "
+            f"needs at least {MIN_SAMPLES} samples",
+            table.file,
+        )
+    scale = _time_scale(table, spec, fmt, names["t"])
+    exact = table.integers(names["t"])
+    if exact is not None:  # integer stamps (ns since 1970) differenced exactly
+        t = (exact - exact[0]).astype(np.float64) * scale
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = table.column(names["t"]) * scale
+            t = t - t[0]
+    out = {"t": t}
+    for key in ("lat", "lon"):
+        out[key] = table.column(names[key]) * _angle_unit(table, spec, fmt, names[key])
+    out["alt"] = table.column(names["alt"])
+    read_as = {"deg" if _angle_unit(table, spec, fmt, names["lat"]) != 1.0 else "rad"}
+    if all(names[k] in table.names for k in QUAT):
+        out.update({k: table.column(names[k]) for k in QUAT})
+    elif all(names[k] in table.names for k in ANGLES):
+        out.update(
+            {k: table.column(names[k]) * _angle_unit(table, spec, fmt, names[k]) for k in ANGLES}
+        )
+        read_as |= {
+            "deg" if _angle_unit(table, spec, fmt, names[k]) != 1.0 else "rad" for k in ANGLES
+        }
+    units = " and ".join(sorted(read_as))
+    table.where.angles = (
+        f"the file's angles were read as {units}; angle_unit or the file's unit says which"
+    )
+    return out, table.where
+
+
+def read_euroc(path: Path):
+    """A EuRoC ground-truth CSV: ``(d, ns, located)``, d the first 8 columns as float64 (ns
+    stamp, p_RS_R x, y, z [m], q_RS w, x, y, z), ns the stamps as int64 [ns]."""
+    _, rows, lines = _csv_rows(_text(_read(path), path), path, comments=True)
+    where = Located(path, "line", lines)
+    if not rows:
+        raise RecordedFileError(
+            "has no data lines; a EuRoC ground truth has lines of a ns stamp, p_RS_R x y z "
+            "[m] and q_RS w x y z",
+            path,
+        )
+    for i, r in enumerate(rows):
+        if len(r) < 8:
+            raise where.error(
+                i,
+                f"{len(r)} fields; a EuRoC ground truth line has at least 8 (a ns stamp, "
+                "p_RS_R x y z [m], q_RS w x y z)",
+            )
+    ns = _floats([r[0] for r in rows], where, "the ns stamp", integer=True)
+    if ns is None:
+        stamps = _floats([r[0] for r in rows], where, "the ns stamp")
+        i = _first(~((stamps == np.round(stamps)) & (np.abs(stamps) < 2**62)))
+        raise where.error(
+            0 if i is None else i, "the ns stamp is not an integer below 2**62 nanoseconds"
+        )
+    d = np.stack([_floats([r[j] for r in rows], where, f"column {j + 1}") for j in range(8)], -1)
+    return d, ns, where
+
+
+def read_kitti(root: Path):
+    """A KITTI raw OxTS folder (``timestamps.txt``, ``data/*.txt``): ``(ns, d, located)``, ns
+    the stamps [ns from the first], d the first 6 numbers of each data file (lat, lon [deg],
+    alt [m], roll, pitch, yaw [rad], KITTI's axes)."""
+    stamps_path = root / "timestamps.txt"
+    if not (root.is_dir() and (stamps_path.exists() or stamps_path.is_symlink())):
+        raise RecordedFileError(
+            "is not a KITTI raw OxTS folder: it has no timestamps.txt (nor an oxts/ folder with "
+            "one) beside data/*.txt",
+            root,
+        )
+    text = _text(_read(stamps_path), stamps_path)
+    stamps, lines = [], []
+    for n, s in enumerate(text.splitlines(), 1):
+        if s.strip():
+            stamps.append(s.strip())
+            lines.append(n)
+    if not stamps:
+        raise RecordedFileError(
+            "is empty; a KITTI timestamps.txt has one 'YYYY-MM-DD HH:MM:SS.fffffffff' a line",
+            stamps_path,
+        )
+    try:
+        files = sorted(p for p in (root / "data").iterdir() if p.suffix == ".txt")
+    except OSError as exc:
+        raise RecordedFileError(
+            f"cannot be listed ({exc.strerror or exc}); a KITTI OxTS folder has data/*.txt",
+            root / "data",
+        ) from None
+    if len(files) > MAX_OXTS_FILES:
+        raise RecordedFileError(
+            f"holds {len(files):,} files, more than the {MAX_OXTS_FILES:,} read at most",
+            root / "data",
+        )
+    if len(files) != len(stamps):
+        raise RecordedFileError(
+            f"{len(stamps)} timestamps but {len(files)} OxTS data files in data/; each stamp "
+            "needs its data file",
+            stamps_path,
+        )
+    names = [f"data/{p.name}" for p in files]
+    where = Located(stamps_path, "line", np.array(lines, np.int64), names)
+    iso = [s.replace(" ", "T")[:29] for s in stamps]
+    try:
+        t = np.array(iso, dtype="datetime64[ns]")
+    except ValueError:
+        for i, s in enumerate(iso):  # only on the error path: find the bad line
+            try:
+                np.datetime64(s, "ns")
+            except ValueError:
+                raise where.error(
+                    i, f"{stamps[i][:40]!r} is not a 'YYYY-MM-DD HH:MM:SS.fffffffff' time"
+                ) from None
+        raise
+    if np.any(np.isnat(t)):
+        raise where.error(int(np.nonzero(np.isnat(t))[0][0]), "the time is NaT, not a time")
+    d = np.empty((len(files), 6))
+    for i, p in enumerate(files):
+        vals = _text(_read(p, MAX_OXTS_FILE_BYTES), p).split()[:6]
+        d[i, : len(vals)] = _floats(vals, Located(p, "line", np.ones(6, np.int64)), "a value")
+        if len(vals) < 6:
+            raise RecordedFileError(
+                f"{len(vals)} numbers; an OxTS line starts with lat lon alt roll pitch yaw", p
+            )
+    return (t - t[0]).astype(np.int64), d, where
+
+
+def validate(samples, spec, where: Located):
+    """Refuse samples that are no trajectory, naming the line or row of the first bad one.
+
+    Checks, in order: the same number of samples in every column and at least
+    :data:`MIN_SAMPLES`; every value finite; time strictly increasing, the run at most
+    ``MAX_DURATION_S``; latitude within +-``LAT_LIMIT_DEG``, longitude within
+    ``LON_RANGE_DEG``, altitude within ``ALT_RANGE_M``; quaternions of norm 1 within
+    ``QUAT_NORM_TOL`` (then normalized); roll, pitch, yaw within their limits; no gap longer
+    than ``max_gap_s``; no position or attitude jump faster than ``max_speed_mps`` /
+    ``max_rate_dps``.
+    """
+    t = samples["t"]
+    n = len(t)
+    for name, col in samples.items():
+        if np.shape(col) != (n,):
+            raise RecordedFileError(f"{name} has {np.size(col)} values but t has {n}", where.file)
+    if n < MIN_SAMPLES:
+        raise RecordedFileError(
+            f"{n} samples; a quintic spline needs at least {MIN_SAMPLES}", where.file
+        )
+    for name, col in samples.items():
+        bad = np.nonzero(~np.isfinite(col))[0]
+        if bad.size:
+            raise where.error(int(bad[0]), f"{name} is not a finite number ({col[bad[0]]})")
+    dt = np.diff(t)
+    bad = np.nonzero(~(dt > 0.0))[0]
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise where.error(
+            i, f"time goes backwards or repeats (t = {t[i]:.9g} s after {t[i - 1]:.9g} s)"
+        )
+    if t[-1] > MAX_DURATION_S:
+        i = int(np.searchsorted(t, MAX_DURATION_S, side="right"))
+        raise where.error(
+            i, f"t = {t[i]:.6g} s from the first sample; a run lasts at most {MAX_DURATION_S:g} s"
+        )
+    _ranges(samples, spec, where)
+    bad = np.nonzero(dt > spec.max_gap_s)[0]
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise where.error(
+            i,
+            f"a gap of {dt[i - 1]:.6g} s (t = {t[i - 1]:.9g} -> {t[i]:.9g} s) is longer than "
+            f"max_gap_s = {spec.max_gap_s:g} s",
+        )
+    _jumps(samples, spec, where, dt)
+
+
+def _first(mask):
+    bad = np.nonzero(mask)[0]
+    return int(bad[0]) if bad.size else None
+
+
+def _ranges(samples, spec, where):
+    hint = f" ({where.angles})" if where.angles else ""
+    lat, lon, alt = samples["lat"], samples["lon"], samples["alt"]
+    i = _first(np.abs(lat) > math.radians(LAT_LIMIT_DEG))
+    if i is not None:
+        what = "is no latitude" if abs(lat[i]) > math.pi / 2 else "is too near a pole"
+        raise where.error(
+            i,
+            f"latitude {math.degrees(lat[i]):.6g} deg {what}: allowed within "
+            f"+-{LAT_LIMIT_DEG:g} deg{hint}",
+        )
+    lo, hi = (math.radians(x) for x in LON_RANGE_DEG)
+    i = _first((lon < lo) | (lon > hi))
+    if i is not None:
+        raise where.error(
+            i,
+            f"longitude {math.degrees(lon[i]):.6g} deg is outside [{LON_RANGE_DEG[0]:g}, "
+            f"{LON_RANGE_DEG[1]:g}] deg{hint}",
+        )
+    i = _first((alt < ALT_RANGE_M[0]) | (alt > ALT_RANGE_M[1]))
+    if i is not None:
+        raise where.error(
+            i,
+            f"altitude {alt[i]:.6g} m is outside [{ALT_RANGE_M[0]:g}, {ALT_RANGE_M[1]:g}] m "
+            "(ellipsoidal height)",
+        )
+    if all(k in samples for k in QUAT):
+        q = np.stack([samples[k] for k in QUAT], -1)
+        norm = np.linalg.norm(q, axis=-1)
+        i = _first(~(np.abs(norm - 1.0) <= QUAT_NORM_TOL))
+        if i is not None:
+            raise where.error(
+                i,
+                f"the quaternion (q_w, q_x, q_y, q_z) has norm {norm[i]:.6g}; a rotation is a "
+                f"unit quaternion (norm 1 within {QUAT_NORM_TOL:g})",
+            )
+        pitch = quat.to_euler(q / norm[:, None])[1]
+    elif all(k in samples for k in ANGLES):
+        for name, limit in (("roll", ROLL_LIMIT_RAD), ("yaw", YAW_LIMIT_RAD)):
+            i = _first(np.abs(samples[name]) > limit)
+            if i is not None:
+                raise where.error(
+                    i,
+                    f"{name} {samples[name][i]:.6g} rad is beyond +-{limit:.6g} rad{hint}",
+                )
+        pitch = samples["pitch"]
+    else:
+        return
+    i = _first(np.abs(pitch) > math.radians(PITCH_LIMIT_DEG))
+    if i is not None:
+        raise where.error(
+            i,
+            f"pitch {math.degrees(pitch[i]):.6g} deg is beyond +-{PITCH_LIMIT_DEG:g} deg "
+            "(z-y-x Euler angles are singular at 90 deg)",
+        )
+
+
+def _jumps(samples, spec, where, dt):
+    from . import earth
+
+    lat = samples["lat"]
+    R_M, R_N = earth.radii(lat[:-1])
+    step = np.hypot(
+        np.diff(lat) * R_M,
+        (np.remainder(np.diff(samples["lon"]) + math.pi, 2 * math.pi) - math.pi)
+        * R_N
+        * np.cos(lat[:-1]),
+    )
+    step = np.hypot(step, np.diff(samples["alt"]))
+    i = _first(step > spec.max_speed_mps * dt)
+    if i is not None:
+        raise where.error(
+            i + 1,
+            f"the position jumps {step[i]:.6g} m in {dt[i]:.6g} s (faster than max_speed_mps "
+            f"= {spec.max_speed_mps:g} m/s)",
+        )
+    if all(k in samples for k in QUAT):
+        q = quat.normalize(np.stack([samples[k] for k in QUAT], -1))
+    elif all(k in samples for k in ANGLES):
+        q = quat.from_euler(samples["yaw"], samples["pitch"], samples["roll"])
+    else:
+        return
+    turn = quat.angle_between(q[:-1], q[1:])
+    i = _first(turn > math.radians(spec.max_rate_dps) * dt)
+    if i is not None:
+        raise where.error(
+            i + 1,
+            f"the attitude jumps {math.degrees(turn[i]):.6g} deg in {dt[i]:.6g} s (faster than "
+            f"max_rate_dps = {spec.max_rate_dps:g} deg/s)",
+        )

@@ -201,8 +201,8 @@ def test_bad_samples_are_refused(tmp_path, edit, fragment):
     with pytest.raises(ProfileError) as exc:
         load_recorded(_csv(tmp_path, d["t"], d["lat"], d["lon"], d["alt"]), "car", source="p.yaml")
     text = str(exc.value)
-    assert text.startswith(f"p.yaml: trajectory.file: {tmp_path / 'bad.csv'}: ") and fragment in text
-
+    assert text.startswith(f"p.yaml: trajectory.file: {tmp_path / 'bad.csv'}: "), text
+    assert fragment in text, text
     assert "\n" not in text
 
 

@@ -66,8 +66,11 @@ class Recorded(Model):
     file: str
     format: Literal["auto", "csv", "parquet", "imusim", "kitti", "euroc"] = "auto"
     columns: dict[str, str] = Field(default_factory=dict)
-    angle_unit: Literal["deg", "rad"] = "deg"
-    time_unit: Literal["s", "ms", "us", "ns"] = "s"
+    #: None (not said): the unit the file states for a column, else deg (format imusim: rad).
+    #: A unit said here that the file contradicts is refused (imusim.recorded_io).
+    angle_unit: Literal["deg", "rad"] | None = None
+    #: None (not said): the unit the file states for the time column, else s.
+    time_unit: Literal["s", "ms", "us", "ns"] | None = None
     position_noise_m: NonNegative = 0.0
     attitude_noise_deg: NonNegative = 0.0
     max_gap_s: Positive = 1.0
@@ -129,6 +132,12 @@ def _euroc(path: Path, origin: Origin | None, source):
     }, where
 
 
+def _path(spec: Recorded, base: Path | None) -> Path:
+    """The file the profile names; a relative one is in the profile's folder ``base``."""
+    path = Path(spec.file)
+    return base / path if base is not None and not path.is_absolute() else path
+
+
 def _read(spec: Recorded, base: Path | None):
     """``(samples, located)`` of the file ``spec`` names; raises :class:`RecordedFileError`.
 
@@ -137,9 +146,7 @@ def _read(spec: Recorded, base: Path | None):
     columns and units are used is the profile's or the file's, never a guess from the column
     names (:func:`imusim.recorded_io.table_samples`).
     """
-    path = Path(spec.file)
-    if base is not None and not path.is_absolute():
-        path = base / path
+    path = _path(spec, base)
     fmt = spec.format
     try:
         is_dir, exists = path.is_dir(), path.exists() or path.is_symlink()
@@ -148,6 +155,8 @@ def _read(spec: Recorded, base: Path | None):
         raise RecordedFileError(f"cannot be looked at ({exc.strerror or exc})", path) from None
     if not exists:
         raise RecordedFileError("no such file or folder", path)
+    if kitti or fmt == "euroc":
+        _fixed_layout(spec, "kitti" if kitti else "euroc")
     if kitti:
         return _kitti(path)
     if fmt == "euroc":
@@ -161,6 +170,23 @@ def _read(spec: Recorded, base: Path | None):
     return table_samples(read_table(path, fmt), spec, fmt)
 
 
+def _fixed_layout(spec: Recorded, fmt: str):
+    """KITTI and EuRoC files have fixed columns and units: a mapping or unit said for them would
+    be ignored, so it is refused rather than silently overruled."""
+    said = {
+        "columns": bool(spec.columns),
+        "angle_unit": spec.angle_unit is not None,
+        "time_unit": spec.time_unit is not None,
+    }
+    for key, given in said.items():
+        if given:
+            raise RecordedFileError(
+                f"format {fmt} has fixed columns and units (KITTI: lat, lon [deg], angles "
+                f"[rad], stamps; EuRoC: ns stamps, p [m], q): remove {key}",
+                key=f"trajectory.{key}",
+            )
+
+
 def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     """The samples of a recorded trajectory, in imusim units: t [s from the first sample],
     lat, lon [rad], alt [m], and roll/pitch/yaw [rad] or q_w..q_z (q_b^n), if recorded.
@@ -169,9 +195,10 @@ def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     are not yet checked (:func:`load_recorded` checks them).
     """
     try:
-        return _read(spec, base)[0]
+        with np.errstate(all="ignore"):  # see load_recorded
+            return _read(spec, base)[0]
     except RecordedFileError as exc:
-        raise exc.profile_error(source) from None
+        raise exc.profile_error(source, _path(spec, base)) from None
 
 
 def _attitude_quaternions(samples):
@@ -371,10 +398,13 @@ def load_recorded(
 ) -> RecordedTrajectory:
     """Read, check and fit a recorded trajectory (raises a one-paragraph ProfileError)."""
     try:
-        samples, where = _read(spec, base)
-        _validate(samples, spec, where)
+        # A huge but finite value (1e308) may overflow in a format's conversion: the result is
+        # inf or nan, which the validation refuses at its line, instead of a numpy warning.
+        with np.errstate(all="ignore"):
+            samples, where = _read(spec, base)
+            _validate(samples, spec, where)
     except RecordedFileError as exc:
-        raise exc.profile_error(source) from None
+        raise exc.profile_error(source, _path(spec, base)) from None
     try:
         return RecordedTrajectory(
             samples,

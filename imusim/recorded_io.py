@@ -100,8 +100,11 @@ class RecordedFileError(ValueError):
         head = ": ".join(str(p) for p in (self.file, self.where) if p is not None)
         return f"{head}: {self.message}" if head else self.message
 
-    def profile_error(self, source) -> ProfileError:
-        """The one-paragraph profile error of this problem."""
+    def profile_error(self, source, file=None) -> ProfileError:
+        """The one-paragraph profile error of this problem (``file``: the one the profile names,
+        shown when the problem has none of its own)."""
+        if self.file is None and file is not None:
+            self.file = file
         return ProfileError(source, self.key, " ".join(self.text().split()))
 
 
@@ -328,8 +331,8 @@ def read_table(path: Path, fmt: str) -> Table:
 
 def _angle_unit(table: Table, spec, fmt, name):
     """The unit of angle column ``name``: the file's if it states one, else the profile's."""
-    said = "angle_unit" in spec.model_fields_set
-    default = "rad" if fmt == "imusim" and not said else spec.angle_unit
+    said = spec.angle_unit is not None
+    default = spec.angle_unit or ("rad" if fmt == "imusim" else "deg")
     stated = table.units.get(name)
     if stated is None:
         return _ANGLE_UNITS[default]
@@ -350,10 +353,10 @@ def _angle_unit(table: Table, spec, fmt, name):
 
 
 def _time_scale(table: Table, spec, fmt, name):
-    said = "time_unit" in spec.model_fields_set
+    said = spec.time_unit is not None
     stated = table.units.get(name)
     if stated is None:
-        return _TIME_UNITS[spec.time_unit]
+        return _TIME_UNITS[spec.time_unit or "s"]
     if stated not in _TIME_UNITS:
         raise RecordedFileError(
             f"the column {name!r} states the unit {stated!r}; time is in s, ms, us or ns",
@@ -375,6 +378,13 @@ def table_samples(table: Table, spec, fmt):
     Returns ``(samples, located)``: t [s from the first sample], lat, lon [rad], alt [m], and
     q_w..q_z (if all four columns are there) or roll, pitch, yaw [rad] (if all three are).
     """
+    if fmt == "imusim" and spec.angle_unit not in (None, "rad"):
+        raise RecordedFileError(
+            f"format imusim is a truth table in radians, but angle_unit: {spec.angle_unit} "
+            "is given; remove one of them",
+            table.file,
+            key="trajectory.angle_unit",
+        )
     for key, col in spec.columns.items():
         if col not in table.names:
             raise RecordedFileError(
@@ -452,7 +462,16 @@ def read_euroc(path: Path):
             0 if i is None else i, "the ns stamp is not an integer below 2**62 nanoseconds"
         )
     d = np.stack([_floats([r[j] for r in rows], where, f"column {j + 1}") for j in range(8)], -1)
+    _all_finite(d, where, ("the ns stamp", "p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"))
     return d, ns, where
+
+
+def _all_finite(d, where: Located, names):
+    """Refuse a value that is not finite before a format's conversion computes with it."""
+    bad = np.argwhere(~np.isfinite(d))
+    if bad.size:
+        i, j = (int(x) for x in bad[0])
+        raise where.error(i, f"{names[j]} is not a finite number ({d[i, j]})")
 
 
 def read_kitti(root: Path):
@@ -519,6 +538,7 @@ def read_kitti(root: Path):
             raise RecordedFileError(
                 f"{len(vals)} numbers; an OxTS line starts with lat lon alt roll pitch yaw", p
             )
+    _all_finite(d, where, ("lat", "lon", "alt", "roll", "pitch", "yaw"))
     return (t - t[0]).astype(np.int64), d, where
 
 

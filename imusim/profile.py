@@ -114,7 +114,9 @@ class _Motion(Model):
     imu_rate_hz: Annotated[Real, Field(gt=0, le=MAX_IMU_RATE_HZ)]
     constant_gravity_mps2: Annotated[Positive, Field(le=MAX_GRAVITY_MPS2)] | None = None
     start_time: str = Field(timebase.DEFAULT_START, description="UTC start of the run (t = 0)")
-    initial: Initial
+    #: Where and how the motion starts: required with segments, refused with a trajectory (whose
+    #: first sample is the start).
+    initial: Initial | None = None
     segments: list[Segment] = Field(default_factory=list)
     #: A recorded trajectory instead of segments (docs/motion.md).
     trajectory: Recorded | None = None
@@ -192,6 +194,18 @@ class _Motion(Model):
             raise issues(
                 (("trajectory",), "give segments or trajectory, not both: both were given")
             )
+        if self.trajectory is None and self.initial is None:
+            raise issues((("initial",), "required key is missing"))
+        if self.trajectory is not None and self.initial is not None:
+            raise issues(
+                (
+                    ("initial",),
+                    "a recorded trajectory starts where its first sample is, with the attitude "
+                    "and speed the samples give, so initial (a start position, heading, speed and "
+                    "pitch for segments) would be ignored or contradict it; remove initial, or "
+                    "give segments instead of trajectory",
+                )
+            )
         if self.suspension is not None and self.vehicle != "car":
             raise issues(
                 (
@@ -206,7 +220,9 @@ class _Motion(Model):
     def _vehicle_rules(self):
         vehicle, ini = self.vehicle, self.initial
         problems: list[tuple[tuple, str]] = []
-        if vehicle == "static":
+        if ini is None:  # a recorded trajectory: its samples are checked when it is read
+            pass
+        elif vehicle == "static":
             if ini.speed_mps != 0:
                 problems.append(
                     (
@@ -351,7 +367,8 @@ class _Motion(Model):
             "vehicle": self.vehicle,
             "imu_rate_hz": self.imu_rate_hz,
             "constant_gravity_mps2": self.constant_gravity_mps2,
-            "initial": self.initial.model_dump(mode="json"),
+            # No initial with a recorded trajectory (its first sample is the start).
+            **({"initial": self.initial.model_dump(mode="json")} if self.initial else {}),
             "segments": [seg.resolved() for seg in self.segments],
             "start_time": self.start_time,
             # The optional motion blocks only when given: other profiles resolve as before.

@@ -22,6 +22,7 @@ bank atan(s psi' / g)).  Euler angles are singular at pitch +-90 deg: refused th
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -49,6 +50,8 @@ _K = 5
 _ANGLES = ("roll", "pitch", "yaw")
 _QUAT = ("q_w", "q_x", "q_y", "q_z")
 _TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+#: A CSV header field with its unit, as imusim's CSV export writes it: ``t [s]``.
+_UNIT_RE = re.compile(r"^(.*?)(?:\s*\[([^\]]*)\])?$")
 
 
 class Origin(Model):
@@ -63,7 +66,7 @@ class Recorded(Model):
     """The ``trajectory:`` block: a recorded trajectory file and how to read and fit it."""
 
     file: str
-    format: Literal["auto", "csv", "parquet", "imusim", "kitti", "euroc"] = "auto"
+    format: Literal["auto", "csv", "parquet", "imusim", "kitti", "euroc", "rosbag2"] = "auto"
     columns: dict[str, str] = Field(default_factory=dict)
     angle_unit: Literal["deg", "rad"] = "deg"
     time_unit: Literal["s", "ms", "us", "ns"] = "s"
@@ -87,7 +90,8 @@ def _kitti(folder: Path, source):
     stamps = (root / "timestamps.txt").read_text().split("\n")
     stamps = [s.strip() for s in stamps if s.strip()]
     t = np.array([np.datetime64(s.replace(" ", "T")[:29]) for s in stamps], dtype="datetime64[ns]")
-    t = (t - t[0]).astype(np.int64) * 1e-9
+    # Integer nanoseconds divided (not multiplied by 1e-9, which is inexact): k / rate exactly.
+    t = (t - t[0]).astype(np.int64) / 1e9
     rows = [np.loadtxt(p)[:6] for p in sorted((root / "data").glob("*.txt"))]
     if len(rows) != len(t):
         _fail(source, "trajectory.file", f"{len(t)} timestamps but {len(rows)} OxTS data files")
@@ -106,44 +110,107 @@ def _kitti(folder: Path, source):
 def _euroc(path: Path, origin: Origin | None, source):
     """EuRoC state_groundtruth_estimate0/data.csv: ns timestamps, p_RS_R [m], q_RS (w, x, y, z).
 
-    The R frame is taken as east-north-up at ``origin``; the body frame stays the sensor's.
+    R is east-north-up on the tangent plane at ``origin`` (or, for imusim's own export, at the
+    origin its ``sensor.yaml`` records) and S is the sensor's frame, x forward, y left, z up;
+    both are converted exactly to geodetic coordinates and q_b^n of an FRD body
+    (:class:`imusim.export.frames.LocalFrame`, the definition the export writes with).
     """
+    from .export.euroc import find_ground_truth, recorded_origin
+    from .export.frames import LocalFrame
+
+    folder, path = path, find_ground_truth(path)
+    if path is None:
+        _fail(source, "trajectory.file", _not_a_trajectory_folder(folder, "euroc"))
+    if origin is None:
+        origin = recorded_origin(path)
     if origin is None:
         _fail(
-            source, "trajectory.origin", "a EuRoC ground truth needs an origin (lat_deg, lon_deg)"
+            source,
+            "trajectory.origin",
+            "a EuRoC ground truth needs an origin (lat_deg, lon_deg, alt_m): the geodetic point "
+            "where its R frame's axes point east, north and up",
         )
-    if path.is_dir():
-        path = next(path.rglob("state_groundtruth_estimate0/data.csv"), path / "data.csv")
-    d = np.loadtxt(path, delimiter=",", comments="#")
-    # Nanoseconds since 1970 (~1.4e18) lose 256 ns in float64: difference them as integers.
-    ns = np.loadtxt(path, delimiter=",", comments="#", usecols=0, dtype=np.int64)
-    t = (ns - ns[0]).astype(float) * 1e-9
-    lat0, lon0 = math.radians(origin.lat_deg), math.radians(origin.lon_deg)
-    R_M, R_N = (float(r) for r in earth.radii(lat0))
-    e, n, u = d[:, 1], d[:, 2], d[:, 3]
-    # q_b^n = q_{ENU->NED} q_RS; C_enu^ned swaps x, y and flips z.
-    q_ne = quat.from_dcm(np.array([[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]]))
-    q = quat.multiply(np.broadcast_to(q_ne, (len(t), 4)), d[:, 4:8])
+    d = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    # Nanoseconds since 1970 (~1.4e18) lose 256 ns in float64: difference them as integers,
+    # and divide (k / rate exactly) rather than multiply by the inexact 1e-9.
+    ns = np.loadtxt(path, delimiter=",", comments="#", usecols=0, dtype=np.int64, ndmin=1)
+    frame = LocalFrame(math.radians(origin.lat_deg), math.radians(origin.lon_deg), origin.alt_m)
+    lat, lon, alt = frame.geodetic(d[:, 1:4])
+    q = frame.attitude_to_ned(lat, lon, d[:, 4:8])
     return {
-        "t": t,
-        "lat": lat0 + n / (R_M + origin.alt_m),
-        "lon": lon0 + e / ((R_N + origin.alt_m) * math.cos(lat0)),
-        "alt": origin.alt_m + u,
+        "t": (ns - ns[0]) / 1e9,
+        "lat": lat,
+        "lon": lon,
+        "alt": alt,
         **{k: q[:, i] for i, k in enumerate(_QUAT)},
     }
 
 
+_FOLDER_FORMATS = (
+    "a KITTI drive (oxts/timestamps.txt and oxts/data/), a EuRoC folder "
+    "(mav0/state_groundtruth_estimate0/data.csv), a rosbag2 folder (metadata.yaml) or an imusim "
+    "dataset (truth.parquet)"
+)
+
+
+def _not_a_trajectory_folder(path: Path, fmt) -> str:
+    return (
+        f"{str(path)!r} is a folder, and not one a {fmt} trajectory is read from; a folder must be "
+        f"{_FOLDER_FORMATS}, and a csv or parquet trajectory is a file"
+    )
+
+
+def _detect_format(path: Path, source) -> str:
+    """``format: auto``: a folder by its layout, a file by its suffix (a EuRoC ground truth CSV
+    by its header); the formats ``_table`` reads are left to it."""
+    from .export.euroc import find_ground_truth
+
+    if path.is_dir():
+        if (path / "oxts").is_dir() or (path / "timestamps.txt").is_file():
+            return "kitti"
+        if find_ground_truth(path) is not None:
+            return "euroc"
+        if (path / "metadata.yaml").is_file():
+            return "rosbag2"
+        if (path / "truth.parquet").is_file():
+            return "imusim"
+        _fail(
+            source,
+            "trajectory.file",
+            f"{str(path)!r} is a folder that holds no trajectory imusim recognises; give "
+            f"{_FOLDER_FORMATS}, or a csv or parquet file, or say which with format:",
+        )
+    if path.suffix == ".parquet":
+        return "parquet"
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return "csv"  # _table reports the reason
+    return "euroc" if head.startswith(b"#timestamp") and b"p_RS_R_x" in head else "csv"
+
+
 def _table(path: Path, fmt):
-    if fmt in ("parquet", "imusim") or (fmt == "auto" and path.suffix == ".parquet"):
+    """The columns of a CSV or Parquet file as float arrays, and the units its header gives
+    (``t [s]``: the name ``t``, the unit ``s``)."""
+    if fmt == "imusim" and path.is_dir():
+        path = path / "truth.parquet"
+    if fmt == "parquet" or (fmt == "imusim" and path.suffix != ".csv"):
         import pyarrow.parquet as pq
 
         table = pq.read_table(path)
-        return {name: table.column(name).to_numpy().astype(float) for name in table.column_names}
+        cols = {name: table.column(name).to_numpy().astype(float) for name in table.column_names}
+        return cols, {}
     import csv
 
     with path.open(newline="") as fh:
         rows = list(csv.reader(fh))
-    header = [h.strip().lstrip("#").strip() for h in rows[0]]
+    header, units = [], {}
+    for h in rows[0]:
+        name, unit = _UNIT_RE.match(h.strip().lstrip("#").strip()).groups()
+        header.append(name)
+        if unit is not None:
+            units[name] = unit
     body = rows[1:]
     out = {}
     for j, name in enumerate(header):
@@ -154,7 +221,7 @@ def _table(path: Path, fmt):
             except (ValueError, IndexError):
                 col[i] = np.nan
         out[name] = col
-    return out
+    return out, units
 
 
 def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
@@ -166,12 +233,22 @@ def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     if not path.exists():
         _fail(source, "trajectory.file", f"no such file or folder: {str(path)!r}")
     fmt = spec.format
-    if fmt == "kitti" or (fmt == "auto" and path.is_dir() and (path / "oxts").is_dir()):
+    if fmt == "auto":
+        fmt = _detect_format(path, source)
+    if fmt == "kitti":
         return _kitti(path, source)
     if fmt == "euroc":
         return _euroc(path, spec.origin, source)
-    raw = _table(path, fmt)
-    if fmt == "imusim" or (fmt == "auto" and "q_w" in raw and "lat" in raw and not spec.columns):
+    if fmt == "rosbag2":
+        from .recorded_bag import read_bag
+
+        return read_bag(path, spec.origin, source)
+    if path.is_dir():
+        _fail(source, "trajectory.file", _not_a_trajectory_folder(path, fmt))
+    raw, units = _table(path, fmt)
+    # imusim's truth: a truth.parquet, or its CSV export (whose header says lat [rad]).
+    imusim_truth = "q_w" in raw and "lat" in raw and not spec.columns
+    if fmt == "imusim" or (imusim_truth and (fmt == "parquet" or units.get("lat") == "rad")):
         # imusim truth.parquet: radians and seconds.
         keep = ("t", "lat", "lon", "alt", *_QUAT)
         out = {k: raw[k] for k in keep if k in raw}

@@ -227,7 +227,9 @@ def test_kitti_and_euroc_readers(tmp_path):
     )
     rt = load_recorded(spec, "static")
     v = rt.velocity(np.array([0.02]))
-    assert abs(v[0, 1] - 2.0) < 1e-6 and abs(v[0, 0]) < 1e-9  # x of R = east, 2 m/s
+    # x of R = east, 2 m/s; R is a tangent plane, so 4 cm east of the origin its x axis is
+    # turned from the local east by ~ d tan(lat) / R = 7e-9 rad (v_n ~ 1.3e-8 m/s).
+    assert abs(v[0, 1] - 2.0) < 1e-6 and abs(v[0, 0]) < 1e-7
     with pytest.raises(ProfileError, match="needs an origin"):
         load_recorded(Recorded(file=str(tmp_path / "gt.csv"), format="euroc"), "static")
     with pytest.raises(Exception, match="unknown_key|Extra inputs"):
@@ -248,7 +250,6 @@ def test_a_recorded_trajectory_from_a_yaml_profile(tmp_path):
     profile = tmp_path / "replay.yaml"
     profile.write_text(
         "vehicle: car\nimu_rate_hz: 100\n"
-        "initial: {lat_deg: 38.7369, lon_deg: -9.1427}\n"
         f"trajectory: {{file: {source / 'truth.parquet'}, format: imusim}}\n"
     )
     r = CliRunner().invoke(main, ["generate", "-p", str(profile), "-o", str(tmp_path / "out")])

@@ -38,11 +38,22 @@ from typing import Any
 
 import numpy as np
 
-from .. import earth, folders
-from .. import quaternion as quat
+from .. import folders
+from .frames import (  # re-exported: the format writers import them from here
+    C_NED_TO_ENU,
+    Q_FLU_TO_FRD,
+    Q_NED_TO_ENU,
+    LocalFrame,
+    attitude_flu_enu,
+    frd_to_flu,
+    ned_to_enu,
+)
 
 __all__ = [
+    "C_NED_TO_ENU",
     "MARKER",
+    "Q_FLU_TO_FRD",
+    "Q_NED_TO_ENU",
     "ExportDependencyError",
     "ExportError",
     "ExportExistsError",
@@ -90,85 +101,6 @@ class ExportDependencyError(ExportError, ImportError):
 # --------------------------------------------------------------------------------------------
 # Frames
 # --------------------------------------------------------------------------------------------
-
-_S = math.sqrt(0.5)
-#: q_ned^enu: rotates NED vectors into ENU (a half turn about (x + y) / sqrt(2)), scalar first.
-Q_NED_TO_ENU = np.array([0.0, _S, _S, 0.0])
-#: q_flu^frd: rotates FLU vectors into FRD (a half turn about x), scalar first.
-Q_FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
-#: C_n^enu as a matrix: [e, n, u] = [n_e, n_n, -n_d].
-C_NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_FLIP = np.array([1.0, -1.0, -1.0])
-
-
-def ned_to_enu(v: np.ndarray) -> np.ndarray:
-    """NED components (..., 3) as ENU: [v_e, v_n, -v_d] (also ENU to NED: it is an involution)."""
-    v = np.asarray(v, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
-
-
-def frd_to_flu(v: np.ndarray) -> np.ndarray:
-    """FRD body components (..., 3) as FLU: [v_x, -v_y, -v_z] (its own inverse)."""
-    return np.asarray(v, dtype=float) * _FLIP
-
-
-def attitude_flu_enu(q_frd_ned: np.ndarray) -> np.ndarray:
-    """q_flu^enu (scalar first, w >= 0) of imusim attitudes q_frd^ned (..., 4).
-
-    q_flu^enu = q_ned^enu (x) q_frd^ned (x) q_flu^frd: an FLU vector is turned into FRD, then
-    into NED, then into ENU.  The ENU yaw of the result is pi/2 minus the NED heading.
-    """
-    q = np.asarray(q_frd_ned, dtype=float)
-    return quat.canonical(quat.multiply(Q_NED_TO_ENU, quat.multiply(q, Q_FLU_TO_FRD)))
-
-
-def _dcm_ecef_to_enu(lat, lon) -> np.ndarray:
-    """C_e^enu (..., 3, 3) at geodetic lat, lon [rad]."""
-    return C_NED_TO_ENU @ earth.dcm_ecef_to_ned(lat, lon)
-
-
-class LocalFrame:
-    """ENU on the tangent plane at a fixed origin (the exports' ``map`` / EuRoC ``R`` frame).
-
-    Parameters
-    ----------
-    lat0, lon0 : float
-        Geodetic latitude and longitude of the origin [rad].
-    alt0 : float
-        Ellipsoidal height of the origin [m].
-
-    Notes
-    -----
-    Positions go through ECEF: p = C_e^map (r^e(lat, lon, alt) - r^e_0), exact at any distance
-    (no flat-Earth approximation).  Vectors and attitudes given in the local ENU (or NED) frame
-    at a point are rotated by C_enu^map = C_e^map C_enu^e(lat, lon), which differs from the
-    identity by the angle between the two tangent planes, about 1.6e-4 rad per km.
-    """
-
-    def __init__(self, lat0: float, lon0: float, alt0: float):
-        self.origin = (float(lat0), float(lon0), float(alt0))
-        self.r0 = earth.geodetic_to_ecef(lat0, lon0, alt0)
-        self.c_e_map = _dcm_ecef_to_enu(lat0, lon0)
-
-    def position(self, lat, lon, alt) -> np.ndarray:
-        """Coordinates (n, 3) [m] of geodetic points in the frame."""
-        d = earth.geodetic_to_ecef(lat, lon, alt) - self.r0
-        return d @ self.c_e_map.T
-
-    def rotation_from_enu(self, lat, lon) -> np.ndarray:
-        """C_enu^map (n, 3, 3): the local ENU at (lat, lon) into this frame."""
-        return self.c_e_map @ np.swapaxes(_dcm_ecef_to_enu(lat, lon), -1, -2)
-
-    def vector_from_ned(self, lat, lon, v_ned) -> np.ndarray:
-        """Vectors (n, 3) resolved in the local NED at (lat, lon), resolved in this frame."""
-        c = self.rotation_from_enu(lat, lon)
-        return np.einsum("nij,nj->ni", c, ned_to_enu(v_ned))
-
-    def attitude(self, lat, lon, q_frd_ned) -> np.ndarray:
-        """q_flu^map (n, 4), scalar first, w >= 0: the body (FLU) attitude in this frame."""
-        c_enu = quat.to_dcm(attitude_flu_enu(q_frd_ned))
-        return quat.from_dcm(self.rotation_from_enu(lat, lon) @ c_enu)
-
 
 # --------------------------------------------------------------------------------------------
 # The dataset being exported

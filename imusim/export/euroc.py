@@ -18,14 +18,24 @@ Timestamps are UTC in int64 nanoseconds.  ``docs/export.md`` has the details.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .common import CsvTable, ExportError, frd_to_flu, windows, yaml_number
 
-__all__ = ["GROUND_TRUTH_HEADER", "IMU_HEADER", "OPTIONS", "check", "write"]
+__all__ = [
+    "GROUND_TRUTH_HEADER",
+    "IMU_HEADER",
+    "OPTIONS",
+    "check",
+    "find_ground_truth",
+    "recorded_origin",
+    "write",
+]
 
 OPTIONS: dict[str, Any] = {}
 
@@ -71,8 +81,46 @@ _IDENTITY_T_BS = """T_BS:
 """
 
 
+#: Where the ground truth's data.csv is found in a folder given to the importer: the ASL layout
+#: from its root, from mav0/, or the folder of the file itself.
+GROUND_TRUTH_PATHS = (
+    "mav0/state_groundtruth_estimate0/data.csv",
+    "state_groundtruth_estimate0/data.csv",
+    "data.csv",
+)
+#: The key of state_groundtruth_estimate0/sensor.yaml that records the geodetic origin of R.
+ORIGIN_KEY = "imusim_origin"
+_SENSOR_YAML_MAX_BYTES = 1 << 20
+
+
 def check(source, options: Mapping[str, Any]) -> dict[str, Any]:
     return dict(options)
+
+
+def find_ground_truth(path: Path) -> Path | None:
+    """The ground truth data.csv of a EuRoC folder (None if it has none); a file as given."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    return next((path / c for c in GROUND_TRUTH_PATHS if (path / c).is_file()), None)
+
+
+def recorded_origin(data_csv: Path):
+    """The origin of R that imusim's export recorded beside ``data_csv`` (its sensor.yaml's
+    :data:`ORIGIN_KEY`), as an :class:`imusim.recorded.Origin`; None when there is none (a EuRoC
+    file from elsewhere, whose R has no geodetic anchor)."""
+    import yaml
+
+    from ..recorded import Origin
+    from ..userfiles import UserFileError, read_bounded
+
+    try:
+        info = yaml.safe_load(
+            read_bounded(Path(data_csv).parent / "sensor.yaml", _SENSOR_YAML_MAX_BYTES)
+        )
+        return Origin.model_validate(info[ORIGIN_KEY])
+    except (UserFileError, OSError, yaml.YAMLError, TypeError, KeyError, ValueError):
+        return None
 
 
 def imu_sensor_yaml(source) -> str:
@@ -116,14 +164,20 @@ def write(source, work, opts: Mapping[str, Any], progress) -> dict[str, Any]:
         encoding="utf-8",
     )
     (imu_dir / "sensor.yaml").write_text(imu_sensor_yaml(source), encoding="utf-8")
+    frame = source.local_frame()
+    lat0, lon0, alt0 = frame.origin
     (gt_dir / "sensor.yaml").write_text(
         "# imusim export: the true state of the IMU (truth.parquet) in the frame R, ENU on the\n"
         "# tangent plane at the start point; q_RS rotates S (FLU) vectors into R.\n"
         "sensor_type: visual-inertial\n"
-        "comment: 'imusim ground truth: exact, not estimated'\n" + _IDENTITY_T_BS,
+        "comment: 'imusim ground truth: exact, not estimated'\n"
+        + _IDENTITY_T_BS
+        + "# The geodetic origin of R (the IMU at t = 0; WGS-84, ellipsoidal height), which a\n"
+        "# trajectory: {file: <this folder>, format: euroc} profile reads the truth back with.\n"
+        f"{ORIGIN_KEY}: {{lat_deg: {yaml_number(math.degrees(lat0))}, "
+        f"lon_deg: {yaml_number(math.degrees(lon0))}, alt_m: {yaml_number(alt0)}}}\n",
         encoding="utf-8",
     )
-    frame = source.local_frame()
     truth_cols = ["lat", "lon", "alt", "v_n", "v_e", "v_d", "q_w", "q_x", "q_y", "q_z"]
     truth_cols += [f"b_g_{a}" for a in "xyz"] + [f"b_a_{a}" for a in "xyz"]
     tables = {"imu": ["w_x", "w_y", "w_z", "f_x", "f_y", "f_z"], "truth": truth_cols}

@@ -272,13 +272,15 @@ def test_sqlite3_with_true_orientation_and_decimated_truth(dataset, ds, tmp_path
     np.testing.assert_allclose(np.angle(np.exp(1j * (yaw_enu - expected))), 0, atol=1e-14)
     q_true = ds.truth[["q_x", "q_y", "q_z", "q_w"]].to_numpy()
     np.testing.assert_allclose(M @ c @ D, Rotation.from_quat(q_true).as_matrix(), atol=2e-15)
-    assert all(list(m.orientation_covariance) == [0.0] * 9 for m in msgs[:5])
+    # The true orientation is exact: a tiny diagonal, not all zeros (which means "unknown").
+    exact = [1e-18, 0.0, 0.0, 0.0, 1e-18, 0.0, 0.0, 0.0, 1e-18]
+    assert all(list(m.orientation_covariance) == exact for m in msgs[:5])
     # Ground truth at 2 Hz: every 10th IMU epoch.
     odom = topics["/ground_truth/odom"][1]
     assert np.array_equal(stamps(odom), ds.utc("truth").asi8[::10])
 
 
-def test_an_ideal_imu_has_zero_covariances(tmp_path):
+def test_an_ideal_imu_has_exact_not_unknown_covariances(tmp_path):
     prof = {
         "vehicle": "static",
         "imu_rate_hz": 10,
@@ -289,5 +291,13 @@ def test_an_ideal_imu_has_zero_covariances(tmp_path):
     topics = read_bag(export(data, "rosbag2", tmp_path / "bag"))
     assert set(topics) == {"/imu/data_raw", "/ground_truth/odom"}  # no sensors: no tf either
     (_, first), *_ = topics["/imu/data_raw"][1]
-    assert list(first.angular_velocity_covariance) == [0.0] * 9
+    # Exact rates: sigma 1e-9 on the diagonal (all zeros would read as "unknown").
+    exact = [1e-18, 0.0, 0.0, 0.0, 1e-18, 0.0, 0.0, 0.0, 1e-18]
+    assert list(first.angular_velocity_covariance) == exact
+    assert list(first.linear_acceleration_covariance) == exact
+    assert first.orientation_covariance[0] == -1.0  # no orientation: "not provided"
+    (_, odom), *_ = topics["/ground_truth/odom"][1]
+    diag = np.diag(np.reshape(odom.pose.covariance, (6, 6)))
+    assert np.all(diag == 1e-18) and np.count_nonzero(odom.pose.covariance) == 6
+    assert np.all(np.diag(np.reshape(odom.twist.covariance, (6, 6))) == 1e-18)
     assert first.linear_acceleration.z == pytest.approx(9.78, abs=0.01)

@@ -33,7 +33,8 @@ from .common import _fail, _fail_flag, main
     "--imu-orientation",
     "imu_orientation",
     metavar="none|truth",
-    help="rosbag2: orientation in the IMU messages: unknown, or the true attitude [none].",
+    help="rosbag2: orientation in the IMU messages: unknown (/imu/data_raw), or the true "
+    "attitude (/imu/data) [none]; kalibr: the IMU topic imu.yaml names, the same [none].",
 )
 @click.option(
     "--truth-rate",
@@ -82,6 +83,6 @@ _TAKES = {
     "rosbag2": ("storage", "imu_orientation", "truth_rate_hz"),
     "euroc": (),
     "kitti": ("rate_hz",),
-    "kalibr": (),
+    "kalibr": ("imu_orientation",),
     "csv": (),
 }

@@ -192,7 +192,9 @@ def _refuse_inside(target: Path, dataset: Path) -> None:
     """An export inside the dataset's own folder would damage it (an unlisted file or folder)."""
     from .common import ExportError
 
-    t, d = Path(os.path.abspath(target)), Path(os.path.abspath(dataset))
+    # Resolved, symbolic links included: a link to the dataset (or into it) is the dataset.
+    # resolve() follows the links of the part of the target that exists already.
+    t, d = Path(target).resolve(), Path(dataset).resolve()
     if t == d or d in t.parents:
         raise ExportError(
             f"{target} is inside the dataset folder {dataset}; an export there would change the "

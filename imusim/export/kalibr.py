@@ -12,11 +12,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from .common import yaml_number
+from .common import ExportError, yaml_number
+from .ros import IMU_TOPICS
 
 __all__ = ["OPTIONS", "TERMS", "check", "kalibr_terms", "write"]
 
-OPTIONS: dict[str, Any] = {}
+#: ``imu_orientation`` says which IMU topic of the rosbag2 export Kalibr reads: the one that
+#: export writes with the same option (``/imu/data_raw``, or ``/imu/data`` with ``truth``).
+OPTIONS: dict[str, Any] = {"imu_orientation": "none"}
 
 #: Kalibr's keys, in its file's order, with their units.
 TERMS = {
@@ -25,8 +28,8 @@ TERMS = {
     "gyroscope_noise_density": "rad/s/sqrt(Hz)",
     "gyroscope_random_walk": "rad/s^2/sqrt(Hz)",
 }
-#: The IMU topic of the rosbag2 export, which Kalibr reads the measurements from.
-ROSTOPIC = "/imu/data_raw"
+#: The IMU topic of the rosbag2 export by default, which Kalibr reads the measurements from.
+ROSTOPIC = IMU_TOPICS["none"]
 
 
 def kalibr_terms(source) -> dict[str, float]:
@@ -38,11 +41,20 @@ def kalibr_terms(source) -> dict[str, float]:
 
 
 def check(source, options: Mapping[str, Any]) -> dict[str, Any]:
-    return dict(options)
+    opts = {**OPTIONS, **options}
+    if opts["imu_orientation"] not in IMU_TOPICS:
+        raise ExportError(
+            f"kalibr imu_orientation (--imu-orientation) {opts['imu_orientation']!r} is not "
+            "known; it is the rosbag2 export's option whose IMU topic imu.yaml names: none "
+            f"({IMU_TOPICS['none']}, the default) or truth ({IMU_TOPICS['truth']}). Nothing "
+            "was written."
+        )
+    return opts
 
 
-def imu_yaml(source) -> str:
-    """The text of Kalibr's imu.yaml for the dataset's IMU."""
+def imu_yaml(source, imu_orientation: str = "none") -> str:
+    """The text of Kalibr's imu.yaml for the dataset's IMU; ``rostopic`` is the rosbag2
+    export's IMU topic for the same ``imu_orientation``."""
     k = kalibr_terms(source)
     lines = [
         "# imusim export: Kalibr IMU noise model (docs/export.md).",
@@ -61,7 +73,8 @@ def imu_yaml(source) -> str:
         f"gyroscope_random_walk: {yaml_number(k['gyroscope_random_walk'])}"
         "  # [rad/s^2/sqrt(Hz)] bias random walk",
         "",
-        f"rostopic: {ROSTOPIC}  # the IMU topic of imusim's rosbag2 export",
+        f"rostopic: {IMU_TOPICS[imu_orientation]}  # the IMU topic of imusim's rosbag2 export"
+        f" (imu_orientation {imu_orientation})",
         f"update_rate: {yaml_number(k['update_rate'])}  # [Hz]",
         "",
     ]
@@ -71,9 +84,12 @@ def imu_yaml(source) -> str:
 def write(source, work, opts: Mapping[str, Any], progress) -> dict[str, Any]:
     """Write ``work/imu.yaml``; return the marker info."""
     work.mkdir()
-    (work / "imu.yaml").write_text(imu_yaml(source), encoding="utf-8")
+    (work / "imu.yaml").write_text(imu_yaml(source, opts["imu_orientation"]), encoding="utf-8")
     progress.update(progress.total)
-    return {}
+    return {
+        "imu_orientation": opts["imu_orientation"],
+        "rostopic": IMU_TOPICS[opts["imu_orientation"]],
+    }
 
 
 def progress_total(source) -> int:

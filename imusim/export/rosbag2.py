@@ -40,6 +40,7 @@ import numpy as np
 from .. import earth
 from .. import quaternion as quat
 from .common import ExportDependencyError, ExportError, attitude_flu_enu, frd_to_flu, windows
+from .ros import EXACT_VARIANCE, IMU_TOPICS, ROS_DISTRO, patch_storage_metadata, set_ros_distro
 
 __all__ = ["FRAMES", "OPTIONS", "TOPICS", "UNMEASURED_VARIANCE", "check", "require", "write"]
 
@@ -61,8 +62,8 @@ FRAMES = {
 }
 
 TOPICS = {
-    "imu": ("/imu/data_raw", "sensor_msgs/msg/Imu"),
-    "imu_oriented": ("/imu/data", "sensor_msgs/msg/Imu"),
+    "imu": (IMU_TOPICS["none"], "sensor_msgs/msg/Imu"),
+    "imu_oriented": (IMU_TOPICS["truth"], "sensor_msgs/msg/Imu"),
     "mag": ("/imu/mag", "sensor_msgs/msg/MagneticField"),
     "gnss_fix": ("/gnss/fix", "sensor_msgs/msg/NavSatFix"),
     "gnss_vel": ("/gnss/vel", "geometry_msgs/msg/TwistWithCovarianceStamped"),
@@ -85,10 +86,16 @@ _INT32_MAX = 2**31 - 1
 
 
 def _diag(values, size: int) -> np.ndarray:
-    """A row-major size x size covariance with ``values`` on the diagonal, flattened."""
+    """A row-major size x size covariance with ``values`` on the diagonal, flattened; a zero
+    variance (an exact value, which ROS would read as "unknown") becomes EXACT_VARIANCE."""
     out = np.zeros(size * size)
-    out[:: size + 1] = values
+    out[:: size + 1] = _known(np.asarray(values, dtype=float))
     return out
+
+
+def _known(variance: np.ndarray) -> np.ndarray:
+    """Variances with the zeros of exact values replaced by :data:`EXACT_VARIANCE`."""
+    return np.where(variance > 0.0, variance, EXACT_VARIANCE)
 
 
 # --------------------------------------------------------------------------------------------
@@ -350,7 +357,7 @@ def _topics(source, opts) -> list[_Topic]:
             q = _ros_quaternion(
                 attitude_flu_enu(_stack(win["truth"], ["q_w", "q_x", "q_y", "q_z"]))
             )
-            q_cov = np.zeros(9)  # the truth: exact
+            q_cov = _diag(np.zeros(3), 3)  # the truth: exact
         else:
             q, q_cov = np.zeros((n, 4)), unknown
         return stamps(m["t"]), {
@@ -389,8 +396,8 @@ def _topics(source, opts) -> list[_Topic]:
             lla = np.stack([np.degrees(g["lat"]), np.degrees(g["lon"]), g["alt"]], axis=-1)
             cov = np.zeros((n, 9))
             # ENU: east and north share the horizontal sigma, up is the vertical one.
-            cov[:, 0] = cov[:, 4] = np.square(g["sigma_h"])
-            cov[:, 8] = np.square(g["sigma_v"])
+            cov[:, 0] = cov[:, 4] = _known(np.square(g["sigma_h"]))
+            cov[:, 8] = _known(np.square(g["sigma_v"]))
             cov[~valid] = 0.0
             return stamps(g["t"]), {
                 "status": np.where(valid, status, _STATUS_NO_FIX),
@@ -408,7 +415,7 @@ def _topics(source, opts) -> list[_Topic]:
             # The antenna's velocity, in its own NED at the measured fix, resolved in the map.
             twist[:, :3] = frame.vector_from_ned(g["lat"][ok], g["lon"][ok], v_ned)
             cov = np.zeros((len(v_ned), 36))
-            cov[:, [0, 7, 14]] = np.square(g["sigma_vel"][ok])[:, None]
+            cov[:, [0, 7, 14]] = _known(np.square(g["sigma_vel"][ok]))[:, None]
             cov[:, [21, 28, 35]] = UNMEASURED_VARIANCE
             return stamps(g["t"][ok]), {"twist": twist, "covariance": cov}
 
@@ -446,6 +453,7 @@ def _topics(source, opts) -> list[_Topic]:
         topics.append(_Topic("baro", "baro", _pose_layout(FRAMES["world"]), baro))
 
     step = opts["truth_step"]
+    cov_truth = _diag(np.zeros(6), 6)  # the truth: exact
     state = {"row": 0}  # the IMU epoch index of the window's first row
 
     def truth(win):
@@ -470,9 +478,9 @@ def _topics(source, opts) -> list[_Topic]:
         twist[:, 3:] = frd_to_flu(w_eb)
         return stamps(cols["t"]), {
             "pose": pose,
-            "pose_covariance": 0.0,
+            "pose_covariance": cov_truth,
             "twist": twist,
-            "twist_covariance": 0.0,
+            "twist_covariance": cov_truth,
         }
 
     topics.append(
@@ -601,6 +609,7 @@ def write(source, work, opts: Mapping[str, Any], progress) -> dict[str, Any]:
         ),  # fmt: skip
     )
     with writer:
+        patch_storage_metadata(writer)
         conns = {
             tp.key: writer.add_connection(tp.name, tp.msgtype, typestore=store) for tp in topics
         }
@@ -632,8 +641,10 @@ def write(source, work, opts: Mapping[str, Any], progress) -> dict[str, Any]:
                 counts[tp.name] = counts.get(tp.name, 0) + len(stamps)
             _write_merged(writer, batches)
             progress.update(len(win["imu"]["t"]))
+    set_ros_distro(work)
     return {
         "storage": opts["storage"],
+        "ros_distro": ROS_DISTRO,
         "imu_orientation": opts["imu_orientation"],
         "truth_rate_hz": opts["truth_rate_hz"],
         "messages": counts,

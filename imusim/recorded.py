@@ -233,7 +233,8 @@ def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     if not path.exists():
         _fail(source, "trajectory.file", f"no such file or folder: {str(path)!r}")
     fmt = spec.format
-    if fmt == "auto":
+    auto = fmt == "auto"
+    if auto:
         fmt = _detect_format(path, source)
     if fmt == "kitti":
         return _kitti(path, source)
@@ -246,9 +247,10 @@ def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     if path.is_dir():
         _fail(source, "trajectory.file", _not_a_trajectory_folder(path, fmt))
     raw, units = _table(path, fmt)
-    # imusim's truth: a truth.parquet, or its CSV export (whose header says lat [rad]).
+    # imusim's truth (radians, seconds): found by its columns with format auto, and by its
+    # header's units (lat [rad], as the CSV export writes it) with format csv too.
     imusim_truth = "q_w" in raw and "lat" in raw and not spec.columns
-    if fmt == "imusim" or (imusim_truth and (fmt == "parquet" or units.get("lat") == "rad")):
+    if fmt == "imusim" or (imusim_truth and (auto or units.get("lat") == "rad")):
         # imusim truth.parquet: radians and seconds.
         keep = ("t", "lat", "lon", "alt", *_QUAT)
         out = {k: raw[k] for k in keep if k in raw}

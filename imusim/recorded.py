@@ -32,9 +32,18 @@ from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
 from .motion import Motion, euler_body_rate, euler_rate_derivative
-from .recorded_io import RecordedFileError, read_euroc, read_kitti, read_table, table_samples
+from .recorded_io import (
+    MAX_TRAJECTORY_BYTES,
+    Located,
+    RecordedFileError,
+    read_euroc,
+    read_kitti,
+    read_table,
+    table_samples,
+)
 from .recorded_io import validate as _validate
 from .schema import Model, NonNegative, Positive, Real
+from .userfiles import UserFileError, open_regular
 
 __all__ = [
     "Origin",
@@ -64,7 +73,7 @@ class Recorded(Model):
     """The ``trajectory:`` block: a recorded trajectory file and how to read and fit it."""
 
     file: str
-    format: Literal["auto", "csv", "parquet", "imusim", "kitti", "euroc"] = "auto"
+    format: Literal["auto", "csv", "parquet", "imusim", "kitti", "euroc", "rosbag2"] = "auto"
     columns: dict[str, str] = Field(default_factory=dict)
     #: None (not said): the unit the file states for a column, else deg (format imusim: rad).
     #: A unit said here that the file contradicts is refused (imusim.recorded_io).
@@ -91,7 +100,8 @@ def _kitti(folder: Path):
     root = folder / "oxts" if (folder / "oxts").is_dir() else folder
     ns, d, where = read_kitti(root)
     samples = {
-        "t": ns * 1e-9,
+        # Integer nanoseconds divided (not multiplied by 1e-9, which is inexact): k / rate.
+        "t": ns / 1e9,
         "lat": np.radians(d[:, 0]),
         "lon": np.radians(d[:, 1]),
         "alt": d[:, 2],
@@ -105,29 +115,38 @@ def _kitti(folder: Path):
 def _euroc(path: Path, origin: Origin | None, source):
     """EuRoC state_groundtruth_estimate0/data.csv: ns timestamps, p_RS_R [m], q_RS (w, x, y, z).
 
-    The R frame is taken as east-north-up at ``origin``; the body frame stays the sensor's.
+    R is east-north-up on the tangent plane at ``origin`` (or, for imusim's own export, at the
+    origin its ``sensor.yaml`` records) and S is the sensor's frame, x forward, y left, z up;
+    both are converted exactly to geodetic coordinates and q_b^n of an FRD body
+    (:class:`imusim.export.frames.LocalFrame`, the definition the export writes with).
     Returns ``(samples, located)``.
     """
+    from .export.euroc import find_ground_truth, recorded_origin
+    from .export.frames import LocalFrame
+
+    folder, path = path, find_ground_truth(path)
+    if path is None:
+        _fail(source, "trajectory.file", _not_a_trajectory_folder(folder, "euroc"))
+    if origin is None:
+        origin = recorded_origin(path)
     if origin is None:
         _fail(
-            source, "trajectory.origin", "a EuRoC ground truth needs an origin (lat_deg, lon_deg)"
+            source,
+            "trajectory.origin",
+            "a EuRoC ground truth needs an origin (lat_deg, lon_deg, alt_m): the geodetic point "
+            "where its R frame's axes point east, north and up",
         )
-    if path.is_dir():
-        path = next(path.rglob("state_groundtruth_estimate0/data.csv"), path / "data.csv")
-    # Nanoseconds since 1970 (~1.4e18) lose 256 ns in float64: difference them as integers.
+    # Nanoseconds since 1970 (~1.4e18) lose 256 ns in float64: difference them as integers,
+    # and divide (k / rate exactly) rather than multiply by the inexact 1e-9.
     d, ns, where = read_euroc(path)
-    t = (ns - ns[0]).astype(float) * 1e-9
-    lat0, lon0 = math.radians(origin.lat_deg), math.radians(origin.lon_deg)
-    R_M, R_N = (float(r) for r in earth.radii(lat0))
-    e, n, u = d[:, 1], d[:, 2], d[:, 3]
-    # q_b^n = q_{ENU->NED} q_RS; C_enu^ned swaps x, y and flips z.
-    q_ne = quat.from_dcm(np.array([[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]]))
-    q = quat.multiply(np.broadcast_to(q_ne, (len(t), 4)), d[:, 4:8])
+    frame = LocalFrame(math.radians(origin.lat_deg), math.radians(origin.lon_deg), origin.alt_m)
+    lat, lon, alt = frame.geodetic(d[:, 1:4])
+    q = frame.attitude_to_ned(lat, lon, d[:, 4:8])
     return {
-        "t": t,
-        "lat": lat0 + n / (R_M + origin.alt_m),
-        "lon": lon0 + e / ((R_N + origin.alt_m) * math.cos(lat0)),
-        "alt": origin.alt_m + u,
+        "t": (ns - ns[0]) / 1e9,
+        "lat": lat,
+        "lon": lon,
+        "alt": alt,
         **{k: q[:, i] for i, k in enumerate(_QUAT)},
     }, where
 
@@ -138,35 +157,40 @@ def _path(spec: Recorded, base: Path | None) -> Path:
     return base / path if base is not None and not path.is_absolute() else path
 
 
-def _read(spec: Recorded, base: Path | None):
+def _read(spec: Recorded, base: Path | None, source="<profile>"):
     """``(samples, located)`` of the file ``spec`` names; raises :class:`RecordedFileError`.
 
-    The format is what the profile says; ``auto`` reads a folder with ``oxts/`` as KITTI and a
-    file as Parquet or CSV by its content (see :func:`imusim.recorded_io.read_table`).  Which
-    columns and units are used is the profile's or the file's, never a guess from the column
-    names (:func:`imusim.recorded_io.table_samples`).
+    The format is what the profile says; ``auto`` recognises a folder by its layout (KITTI,
+    EuRoC, rosbag2, an imusim dataset) and a file as Parquet, a EuRoC ground truth or CSV by its
+    content (:func:`_detect_format`).  Which columns and units are used is the profile's or the
+    file's, never a guess from the column names (:func:`imusim.recorded_io.table_samples`).
     """
     path = _path(spec, base)
     fmt = spec.format
     try:
         is_dir, exists = path.is_dir(), path.exists() or path.is_symlink()
-        kitti = fmt == "kitti" or (fmt == "auto" and is_dir and (path / "oxts").is_dir())
+        if exists and fmt == "auto":
+            fmt = _detect_format(path, source)
     except OSError as exc:
         raise RecordedFileError(f"cannot be looked at ({exc.strerror or exc})", path) from None
     if not exists:
         raise RecordedFileError("no such file or folder", path)
-    if kitti or fmt == "euroc":
-        _fixed_layout(spec, "kitti" if kitti else "euroc")
-    if kitti:
+    if fmt in ("kitti", "euroc", "rosbag2"):
+        _fixed_layout(spec, fmt)
+    if fmt == "kitti":
         return _kitti(path)
     if fmt == "euroc":
-        return _euroc(path, spec.origin, "<profile>")
-    if is_dir:
-        raise RecordedFileError(
-            "is a folder, but not a KITTI drive (no oxts/ folder with timestamps.txt and data/); "
-            "name a CSV or Parquet file, or a folder with format: kitti or euroc",
-            path,
-        )
+        return _euroc(path, spec.origin, source)
+    if fmt == "rosbag2":
+        from .recorded_bag import read_bag
+
+        samples = read_bag(path, spec.origin, source)
+        rows = np.arange(1, len(samples["t"]) + 1)
+        return samples, Located(path, "message", rows)
+    if fmt == "imusim" and is_dir:
+        path = path / "truth.parquet"
+    elif is_dir:
+        raise RecordedFileError(_not_a_trajectory_folder(path, fmt), path)
     return table_samples(read_table(path, fmt), spec, fmt)
 
 
@@ -187,6 +211,48 @@ def _fixed_layout(spec: Recorded, fmt: str):
             )
 
 
+_FOLDER_FORMATS = (
+    "a KITTI drive (oxts/timestamps.txt and oxts/data/), a EuRoC folder "
+    "(mav0/state_groundtruth_estimate0/data.csv), a rosbag2 folder (metadata.yaml) or an imusim "
+    "dataset (truth.parquet)"
+)
+
+
+def _not_a_trajectory_folder(path: Path, fmt) -> str:
+    return (
+        f"is a folder, and not one a {fmt} trajectory is read from; a folder must be "
+        f"{_FOLDER_FORMATS}, and a csv or parquet trajectory is a file"
+    )
+
+
+def _detect_format(path: Path, source) -> str:
+    """``format: auto``: a folder by its layout, a file by its suffix (a EuRoC ground truth CSV
+    by its header); the formats ``_table`` reads are left to it."""
+    from .export.euroc import find_ground_truth
+
+    if path.is_dir():
+        if (path / "oxts").is_dir() or (path / "timestamps.txt").is_file():
+            return "kitti"
+        if find_ground_truth(path) is not None:
+            return "euroc"
+        if (path / "metadata.yaml").is_file():
+            return "rosbag2"
+        if (path / "truth.parquet").is_file():
+            return "imusim"
+        raise RecordedFileError(
+            f"is a folder that holds no trajectory imusim recognises; give {_FOLDER_FORMATS}, "
+            "or a csv or parquet file, or say which with format:",
+            path,
+        )
+    try:
+        # Only the head is read, of a regular file only (a FIFO would block here).
+        with open_regular(path, MAX_TRAJECTORY_BYTES) as fh:
+            head = fh.read(4096)
+    except UserFileError:
+        return "auto"  # read_table says what is wrong with it
+    return "euroc" if head.startswith(b"#timestamp") and b"p_RS_R_x" in head else "auto"
+
+
 def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     """The samples of a recorded trajectory, in imusim units: t [s from the first sample],
     lat, lon [rad], alt [m], and roll/pitch/yaw [rad] or q_w..q_z (q_b^n), if recorded.
@@ -196,7 +262,7 @@ def read_samples(spec: Recorded, source="<profile>", base: Path | None = None):
     """
     try:
         with np.errstate(all="ignore"):  # see load_recorded
-            return _read(spec, base)[0]
+            return _read(spec, base, source)[0]
     except RecordedFileError as exc:
         raise exc.profile_error(source, _path(spec, base)) from None
 
@@ -401,7 +467,7 @@ def load_recorded(
         # A huge but finite value (1e308) may overflow in a format's conversion: the result is
         # inf or nan, which the validation refuses at its line, instead of a numpy warning.
         with np.errstate(all="ignore"):
-            samples, where = _read(spec, base)
+            samples, where = _read(spec, base, source)
             _validate(samples, spec, where)
     except RecordedFileError as exc:
         raise exc.profile_error(source, _path(spec, base)) from None

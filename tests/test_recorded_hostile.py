@@ -212,7 +212,7 @@ def test_a_mutated_file_loads_or_is_one_paragraph(kind, how, data):
 
 # --- through the command line ----------------------------------------------------------------
 
-PROFILE = "vehicle: car\nimu_rate_hz: 100\ninitial: {{lat_deg: 0.7, lon_deg: 7}}\ntrajectory: {}\n"
+PROFILE = "vehicle: car\nimu_rate_hz: 100\ntrajectory: {}\n"
 
 
 def generate(folder: Path, trajectory: str):
@@ -328,7 +328,8 @@ def test_kitti_folders(tmp_path):
     # a folder that is no KITTI drive: a reading error, not a writing one
     (tmp_path / "d" / "photos").mkdir()
     err = assert_refused(
-        *generate(tmp_path / "d", "{file: photos}"), "is a folder, but not a KITTI drive"
+        *generate(tmp_path / "d", "{file: photos}"),
+        "is a folder that holds no trajectory imusim recognises",
     )
     assert "writ" not in err
     assert_refused(

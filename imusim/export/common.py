@@ -38,11 +38,22 @@ from typing import Any
 
 import numpy as np
 
-from .. import earth, folders
-from .. import quaternion as quat
+from .. import folders
+from .frames import (  # re-exported: the format writers import them from here
+    C_NED_TO_ENU,
+    Q_FLU_TO_FRD,
+    Q_NED_TO_ENU,
+    LocalFrame,
+    attitude_flu_enu,
+    frd_to_flu,
+    ned_to_enu,
+)
 
 __all__ = [
+    "C_NED_TO_ENU",
     "MARKER",
+    "Q_FLU_TO_FRD",
+    "Q_NED_TO_ENU",
     "ExportDependencyError",
     "ExportError",
     "ExportExistsError",
@@ -90,85 +101,6 @@ class ExportDependencyError(ExportError, ImportError):
 # --------------------------------------------------------------------------------------------
 # Frames
 # --------------------------------------------------------------------------------------------
-
-_S = math.sqrt(0.5)
-#: q_ned^enu: rotates NED vectors into ENU (a half turn about (x + y) / sqrt(2)), scalar first.
-Q_NED_TO_ENU = np.array([0.0, _S, _S, 0.0])
-#: q_flu^frd: rotates FLU vectors into FRD (a half turn about x), scalar first.
-Q_FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
-#: C_n^enu as a matrix: [e, n, u] = [n_e, n_n, -n_d].
-C_NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_FLIP = np.array([1.0, -1.0, -1.0])
-
-
-def ned_to_enu(v: np.ndarray) -> np.ndarray:
-    """NED components (..., 3) as ENU: [v_e, v_n, -v_d] (also ENU to NED: it is an involution)."""
-    v = np.asarray(v, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
-
-
-def frd_to_flu(v: np.ndarray) -> np.ndarray:
-    """FRD body components (..., 3) as FLU: [v_x, -v_y, -v_z] (its own inverse)."""
-    return np.asarray(v, dtype=float) * _FLIP
-
-
-def attitude_flu_enu(q_frd_ned: np.ndarray) -> np.ndarray:
-    """q_flu^enu (scalar first, w >= 0) of imusim attitudes q_frd^ned (..., 4).
-
-    q_flu^enu = q_ned^enu (x) q_frd^ned (x) q_flu^frd: an FLU vector is turned into FRD, then
-    into NED, then into ENU.  The ENU yaw of the result is pi/2 minus the NED heading.
-    """
-    q = np.asarray(q_frd_ned, dtype=float)
-    return quat.canonical(quat.multiply(Q_NED_TO_ENU, quat.multiply(q, Q_FLU_TO_FRD)))
-
-
-def _dcm_ecef_to_enu(lat, lon) -> np.ndarray:
-    """C_e^enu (..., 3, 3) at geodetic lat, lon [rad]."""
-    return C_NED_TO_ENU @ earth.dcm_ecef_to_ned(lat, lon)
-
-
-class LocalFrame:
-    """ENU on the tangent plane at a fixed origin (the exports' ``map`` / EuRoC ``R`` frame).
-
-    Parameters
-    ----------
-    lat0, lon0 : float
-        Geodetic latitude and longitude of the origin [rad].
-    alt0 : float
-        Ellipsoidal height of the origin [m].
-
-    Notes
-    -----
-    Positions go through ECEF: p = C_e^map (r^e(lat, lon, alt) - r^e_0), exact at any distance
-    (no flat-Earth approximation).  Vectors and attitudes given in the local ENU (or NED) frame
-    at a point are rotated by C_enu^map = C_e^map C_enu^e(lat, lon), which differs from the
-    identity by the angle between the two tangent planes, about 1.6e-4 rad per km.
-    """
-
-    def __init__(self, lat0: float, lon0: float, alt0: float):
-        self.origin = (float(lat0), float(lon0), float(alt0))
-        self.r0 = earth.geodetic_to_ecef(lat0, lon0, alt0)
-        self.c_e_map = _dcm_ecef_to_enu(lat0, lon0)
-
-    def position(self, lat, lon, alt) -> np.ndarray:
-        """Coordinates (n, 3) [m] of geodetic points in the frame."""
-        d = earth.geodetic_to_ecef(lat, lon, alt) - self.r0
-        return d @ self.c_e_map.T
-
-    def rotation_from_enu(self, lat, lon) -> np.ndarray:
-        """C_enu^map (n, 3, 3): the local ENU at (lat, lon) into this frame."""
-        return self.c_e_map @ np.swapaxes(_dcm_ecef_to_enu(lat, lon), -1, -2)
-
-    def vector_from_ned(self, lat, lon, v_ned) -> np.ndarray:
-        """Vectors (n, 3) resolved in the local NED at (lat, lon), resolved in this frame."""
-        c = self.rotation_from_enu(lat, lon)
-        return np.einsum("nij,nj->ni", c, ned_to_enu(v_ned))
-
-    def attitude(self, lat, lon, q_frd_ned) -> np.ndarray:
-        """q_flu^map (n, 4), scalar first, w >= 0: the body (FLU) attitude in this frame."""
-        c_enu = quat.to_dcm(attitude_flu_enu(q_frd_ned))
-        return quat.from_dcm(self.rotation_from_enu(lat, lon) @ c_enu)
-
 
 # --------------------------------------------------------------------------------------------
 # The dataset being exported
@@ -647,10 +579,13 @@ def _is_terminal(stream) -> bool:
 class CsvTable:
     """A delimited text file written window by window, through pyarrow's CSV writer.
 
-    pyarrow formats float64 with the shortest representation that reads back to the same
-    double (so a text export recovers the stored values exactly) and writes int64 and bool as
-    such; a null (NaN in a nullable column) is an empty field.  It is about ten times as fast
-    as pandas' ``to_csv``.
+    Every float64 is written in the shortest form that reads back to the same double
+    (pyarrow's float-to-text cast) with a ``.`` or an exponent always in it: ``0.0``, ``-0.0``,
+    ``3.0``, ``0.49``, ``1e-300``.  pyarrow alone writes an integral value as ``0``, ``-0`` or
+    ``3``, and a reader that infers column types from the text (DuckDB, polars, pandas) then
+    takes a float column that starts with integral values for an integer one: DuckDB turns a
+    later 0.49 into 0, polars fails, pandas reads -0.0 as 0.  int64 and bool columns are written
+    as such (``true`` / ``false``); a null (NaN in a nullable column) is an empty field.
 
     Parameters
     ----------
@@ -668,28 +603,25 @@ class CsvTable:
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
         if header is not None:
             self._file.write((delimiter.join(header) + "\n").encode("utf-8"))
-        self._writer = None
-        self._schema = None
+        import pyarrow.csv as pacsv
+
+        self._options = pacsv.WriteOptions(
+            include_header=False, delimiter=delimiter, quoting_style="none"
+        )
 
     def write(self, columns: list[np.ndarray], nulls: bool = False) -> None:
         """Append rows: one array per field, all of the same length; NaN as empty if ``nulls``."""
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
-        arrays = [pa.array(np.asarray(a), from_pandas=nulls) for a in columns]
+        arrays = [_text_column(np.asarray(a), nulls) for a in columns]
         table = pa.Table.from_arrays(arrays, names=[f"c{i}" for i in range(len(arrays))])
-        if self._writer is None:
-            options = pacsv.WriteOptions(
-                include_header=False, delimiter=self._delimiter, quoting_style="none"
-            )
-            self._schema = table.schema
-            self._writer = pacsv.CSVWriter(self._file, self._schema, write_options=options)
-        self._writer.write_table(table.cast(self._schema))
+        # One write per window, each with its own schema: a float column is text in a window
+        # that holds integral values and float64 (formatted by the writer) in one that holds
+        # none, the same text either way.
+        pacsv.write_csv(table, self._file, write_options=self._options)
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
         self._file.close()
 
     def __enter__(self) -> CsvTable:
@@ -697,6 +629,39 @@ class CsvTable:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _text_column(a: np.ndarray, nulls: bool):
+    """The pyarrow array a column is written from: float64 as text that always reads back as a
+    float (see :class:`CsvTable`), anything else as it is."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    arr = pa.array(a, from_pandas=nulls)
+    if a.dtype.kind != "f":
+        return arr
+    # Only integral values lack a '.' or an exponent: a column without any stays float64 (the
+    # writer formats it as the cast would, faster); in one with some, only they are fixed.
+    integral = np.isfinite(a) & (a == np.trunc(a))
+    if not integral.any():
+        return arr
+    # Zeros, the commonest integral value (a level attitude, an ideal IMU's biases), are
+    # written directly; the other integral values get '.0' unless their text has an exponent.
+    zero = a == 0.0
+    signs = pc.if_else(pa.array(np.signbit(a[zero])), "-0.0", "0.0")
+    if zero.all():
+        return signs
+    text = pc.cast(arr, pa.string())  # the shortest text that reads back to the same double
+    if zero.any():
+        text = pc.replace_with_mask(text, pa.array(zero), signs)
+    other = integral & ~zero
+    if other.any():
+        sub = text.take(np.flatnonzero(other))
+        fixed = pc.if_else(
+            pc.match_substring(sub, "e"), sub, pc.binary_join_element_wise(sub, ".0", "")
+        )
+        text = pc.replace_with_mask(text, pa.array(other), fixed)
+    return text
 
 
 def yaml_number(x: float) -> str:

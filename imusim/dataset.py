@@ -422,7 +422,9 @@ def check_dataset(path: str | os.PathLike, require: Iterable[str] = ()) -> dict:
     parses and is an imusim manifest; every file it lists is present, with the listed row count
     and sha256; its columns are those the contract lists for its table, in order, of the
     contract's types; every value is finite (NaN or null only in nullable columns); ``t`` is
-    strictly increasing; ``truth`` and ``imu`` hold the same epochs row for row.  Reads every
+    strictly increasing; ``truth`` and ``imu`` hold the same epochs row for row; the fields the
+    commands read (profile, rates, start time ...) are valid and agree with the tables
+    (:func:`imusim.manifest.check_fields`).  Reads every
     file once for the digest and once, row group by row group, for the values (memory stays
     bounded).
 
@@ -481,6 +483,9 @@ def check_dataset(path: str | os.PathLike, require: Iterable[str] = ()) -> dict:
                 "its t differs from truth.parquet's; the two tables must hold the same epochs "
                 "row for row",
             )
+    from .manifest import check_fields
+
+    check_fields(path, manifest)  # the manifest's other fields, now that the tables are sound
     return manifest
 
 

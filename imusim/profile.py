@@ -61,6 +61,7 @@ from .segments import (
     Turn,
 )
 from .sensors import Run, plugins
+from .sensors import broken as broken_plugin
 from .userfiles import UserFileError, read_bounded
 from .vibration import Vibration
 
@@ -638,6 +639,9 @@ def _validate(data: Any, source: str, default_name: str, text: str | None) -> Pr
         )
     if "name" not in data:
         data = {"name": _safe_default_name(default_name), **data}
+    for key in data:  # a block of a broken sensor plug-in: say why, not "unknown key"
+        if isinstance(key, str) and (why := broken_plugin(key)) is not None:
+            raise ProfileError(source, "", why)
     try:
         profile = Profile.model_validate(data)
     except ValidationError as exc:

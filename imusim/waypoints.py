@@ -203,6 +203,9 @@ class _Leg:
         self.lat_ramp, self.acc_ramp, self.climb_ramp = lat_ramp, acc_ramp, climb_ramp
         self.h_target, self.target_speed = h_target, speed
         self.unwrap = False  # set by _plan
+        #: Climb before the turn (set by _plan): only where the turn-then-climb aim does not
+        #: converge, a point too near for the climb's ground run after the turn.
+        self.climb_first = False
 
     def turn(self, b, heading):
         # Unwrapped only where _plan found the shorter way round not to converge.
@@ -274,6 +277,25 @@ def _aim(start, leg, target, heading):
     return heading, False
 
 
+def _turn_heading(start, leg, target, hint):
+    """Heading of the turn toward ``target`` from ``start`` and whether its aim converged (see
+    :func:`_plan` for the way round)."""
+    aim = math.atan2(*(target - start.ne)[::-1])
+    if hint is not None and hint[1]:
+        leg.unwrap = True
+        return _aim(start, leg, target, hint[0] + math.remainder(aim - hint[0], 2 * math.pi))
+    leg.unwrap = False
+    heading, ok = _aim(start, leg, target, aim)
+    if not ok:
+        leg.unwrap = True
+        first = start.psi + math.remainder(aim - start.psi, 2.0 * math.pi)
+        heading, ok = _aim(start, leg, target, first)
+        if not ok:
+            leg.unwrap = False
+            heading, ok = _aim(start, leg, target, aim)
+    return heading, ok
+
+
 def _plan(b, leg, target, speed_first, hint=None):
     """Heading, distance left after the turn and climb, straight run [m] and arrival time [s]
     of a leg flown from builder ``b`` (not changed): with ``speed_first`` the speed change comes
@@ -282,26 +304,24 @@ def _plan(b, leg, target, speed_first, hint=None):
     The turn is the shorter way round (at most 180 deg) unless that iteration does not
     converge: for a point almost straight behind, the turn's own offset moves the aim across
     180 deg and the way flips at every step; the turn is then unwrapped (``leg.unwrap``), and
-    may go a little past 180 deg.  ``hint``, the ``(heading, unwrap)`` of a plan to a nearby
-    target, keeps the way of an unwrapped turn: a re-aimed leg must not flip it.
+    may go a little past 180 deg.  ``hint``, the ``(heading, unwrap, climb_first)`` of a plan
+    to a nearby target, keeps the way of an unwrapped turn: a re-aimed leg must not flip it;
+    its third item keeps a climb flown before the turn (``leg.climb_first``) before it.
     """
     start = _sim(b)
     if speed_first:
         leg.speed(start)
-    aim = math.atan2(*(target - start.ne)[::-1])
-    if hint is not None and hint[1]:
-        leg.unwrap = True
-        heading, _ = _aim(start, leg, target, hint[0] + math.remainder(aim - hint[0], 2 * math.pi))
-    else:
-        leg.unwrap = False
-        heading, ok = _aim(start, leg, target, aim)
-        if not ok:
-            leg.unwrap = True
-            first = start.psi + math.remainder(aim - start.psi, 2.0 * math.pi)
-            heading, ok = _aim(start, leg, target, first)
-            if not ok:
-                leg.unwrap = False
-                heading, _ = _aim(start, leg, target, aim)
+    leg.climb_first = hint is not None and hint[2]
+    if leg.climb_first:
+        leg.climb(start)
+    heading, ok = _turn_heading(start, leg, target, hint)
+    if not ok and not leg.climb_first and abs(leg.h_target - start.h) >= 1e-9:
+        # The climb after the turn moves the aim with the heading; for a point nearer than its
+        # ground run the iteration has no fixed point.  Climbing first keeps the turn's aim as
+        # that of a level leg.
+        leg.climb_first = True
+        leg.climb(start)
+        heading, ok = _turn_heading(start, leg, target, None)
     sim = _sim(start)
     leg.turn(sim, heading)
     leg.climb(sim)
@@ -377,6 +397,7 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
         )
     leg = _Leg(seg, key, lat_ramp, acc_ramp, climb_ramp, h_target, speed)
     first = t_arrive is not None  # a timed leg changes speed first, then cruises
+    h_start = b.h
     heading, along, run, _ = _plan(b, leg, target, first, hint)
     if run < 0.0:
         raise PathError(
@@ -388,6 +409,8 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
         )
     if first:
         leg.speed(b)
+    if leg.climb_first:
+        leg.climb(b)
     leg.turn(b, heading)
     leg.climb(b)
     if run > 0.0:
@@ -395,6 +418,16 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
     if not first:
         leg.speed(b)
     miss = float(np.hypot(*(b.ne - target)))
+    if not miss <= 1e-3 and abs(h_target - h_start) >= 1e-9:
+        # Neither the climb after the turn nor before it fits: the height change is the cause.
+        height = "alt_m" if point.lat_deg is not None else "up_m"
+        raise PathError(
+            f"{key}.{height}",
+            f"the leg ends {miss:.6g} m from the point: the point is too near for the turn "
+            f"toward it and the climb of {abs(h_target - h_start):.6g} m ({height}) at "
+            f"climb_angle_deg {seg.climb_angle_deg:.6g}, in either order; move it farther, "
+            "change its height less or raise climb_angle_deg",
+        )
     if not miss <= 1e-3:
         raise PathError(
             key,
@@ -402,7 +435,89 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
             "for the turn (inside the turning circle at this speed and lat_accel_mps2); "
             "move it farther, slow down or raise lat_accel_mps2",
         )
-    return heading, leg.unwrap
+    return heading, leg.unwrap, leg.climb_first
+
+
+#: Polar semi-axis of WGS-84 [m]: no point of the ellipsoid is nearer the centre.
+_B_M = earth.B
+
+
+def _goals(b, seg, origin, start_h):
+    """Geodetic goal (lat, lon [rad], h [m]) of every point, as the legs aim at them."""
+    out = []
+    for point in seg.points:
+        if point.lat_deg is not None:
+            goal_ll = math.radians(point.lat_deg), math.radians(point.lon_deg)
+            h = None if point.alt_m is None else float(point.alt_m)
+        else:
+            goal_ll = _offset_point(origin, float(point.north_m), float(point.east_m))
+            h = None if point.up_m is None else start_h + float(point.up_m)
+        out.append((*goal_ll, h))
+    return out
+
+
+def leg_distance_bound(a, b_, r_min_m):
+    """A lower bound [m] on the length of any path from ``a`` to ``b_`` (lat, lon [rad]) that
+    stays at least ``r_min_m`` from the Earth's centre: the great-circle arc of radius
+    ``r_min_m`` between their geocentric directions (the radial projection onto that sphere
+    shortens no path outside it)."""
+    u = _ecef((a[0], a[1], 0.0))
+    v = _ecef((b_[0], b_[1], 0.0))
+    angle = math.atan2(float(np.linalg.norm(np.cross(u, v))), float(np.dot(u, v)))
+    return r_min_m * angle
+
+
+def _check_bounds(b, seg, path, origin, start_h):
+    """Refuse, before any leg is flown, a segment whose legs cannot fit the run's limits.
+
+    The time of each leg is bounded below by its length (bounded below by
+    :func:`leg_distance_bound`) over the highest speed it can fly (the larger of the speed at
+    its start and at its point; a timed point's arrival is its own ``time_s``).  The run up to
+    a point must last at most MAX_DURATION_S and hold at most MAX_EPOCHS epochs at the IMU rate.
+    Building a leg of days first would take minutes and gigabytes only to be refused.
+    """
+    from .motion import PathError
+    from .profile import MAX_EPOCHS
+    from .segments import ALT_RANGE_M, MAX_DURATION_S
+
+    # A path at height h >= ALT_RANGE_M[0] stays at least b + min(0, h_min) from the centre.
+    r_min = _B_M + min(0.0, ALT_RANGE_M[0])
+    t, v, t0 = b.t, b.s, b.t
+    here = origin
+    goals = _goals(b, seg, origin, start_h)
+    for i, (point, goal) in enumerate(zip(seg.points, goals, strict=True)):
+        key = f"{path}.points[{i}]"
+        d = leg_distance_bound(here, goal, r_min)
+        here = goal
+        if point.time_s is not None:
+            t = t0 + float(point.time_s)
+            v = MAX_SPEED_MPS  # the cruise speed follows from the time: at most the limit
+            how = f"it is timed to arrive at time_s {point.time_s:.6g} s"
+        else:
+            top = max(v, 0.0 if point.speed_mps is None else float(point.speed_mps))
+            if not top > 0.0:
+                return  # stopped with no speed to go: the leg itself says so
+            t += d / top
+            v = v if point.speed_mps is None else float(point.speed_mps)
+            how = (
+                f"it is at least {d:.6g} m from the previous point (the great-circle distance), "
+                f"at least {d / top:.6g} s at {top:.6g} m/s (the highest speed of the leg)"
+            )
+        if t > MAX_DURATION_S:
+            raise PathError(
+                key,
+                f"{how}, so the run would last at least {t:.6g} s by this point; imusim flies "
+                f"runs of at most {MAX_DURATION_S:.0f} s (10 days): move the point nearer or "
+                "give it a higher speed_mps",
+            )
+        epochs = t * b.rate_hz + 1.0
+        if epochs > MAX_EPOCHS:
+            raise PathError(
+                key,
+                f"{how}, so the run would hold at least {epochs:.4g} epochs at imu_rate_hz "
+                f"{b.rate_hz:.6g} Hz by this point; imusim writes at most {MAX_EPOCHS:,}: lower "
+                "the rate, or move the point nearer",
+            )
 
 
 def fly_waypoints(b, seg, path, lat0, lon0):
@@ -448,6 +563,7 @@ def fly_waypoints(b, seg, path, lat0, lon0):
     geo = _geodetic_end(b.pieces, (lat0, lon0, b.h - dh))
     origin = geo
     done = len(b.pieces)  # the pieces whose end ``geo`` is
+    _check_bounds(b, seg, path, origin, start_h)
     misses, arrivals = [], []
     t0 = b.t
     for i, point in enumerate(seg.points):

@@ -280,8 +280,12 @@ def test_allan_takes_dt_from_t_and_refuses_a_non_uniform_t(pristine, tmp_path):
     folder = tmp_path / "small"
     shutil.copytree(pristine, folder)
     m = json.loads((folder / "manifest.json").read_text())
-    m["imu_rate_hz"] = 1000.0  # a wrong rate in the manifest does not change dt
+    good = json.dumps(m)
+    m["imu_rate_hz"] = 1000.0  # a wrong rate in the manifest is refused (imusim.manifest)
     (folder / "manifest.json").write_text(json.dumps(m))
+    r = CliRunner().invoke(main, ["allan", str(folder), "--json"])
+    assert r.exit_code == 2 and "imu_rate_hz" in r.stderr, r.output
+    (folder / "manifest.json").write_text(good)
     r = CliRunner().invoke(main, ["allan", str(folder), "--json"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["dt_s"] == pytest.approx(0.05, rel=1e-12)

@@ -44,7 +44,11 @@ def _concat(chunks, table):
     return {col: np.concatenate([p[col] for p in parts]) for col in parts[0]}
 
 
-MANIFEST = {"profile": {"name": "car", "rate_hz": np.float64(100.0)}, "seed": np.int64(7)}
+MANIFEST = {
+    # imu_rate_hz: the checker holds t to it (t steps by 1 s within each chunk)
+    "profile": {"name": "car", "imu_rate_hz": np.float64(1.0)},
+    "seed": np.int64(7),
+}
 
 
 def _leftovers(parent):
@@ -83,7 +87,7 @@ def test_round_trip(tmp_path):
 
     m = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
     assert list(m) == ["profile", "seed", "files", "conventions"]
-    assert m["seed"] == 7 and m["profile"]["rate_hz"] == 100.0
+    assert m["seed"] == 7 and m["profile"]["imu_rate_hz"] == 1.0
     assert list(m["files"]) == ["truth.parquet", "imu.parquet", "gnss.parquet"]
     assert m["files"]["truth.parquet"]["rows"] == sum(CHUNK_ROWS)
     assert m["files"]["imu.parquet"]["rows"] == sum(CHUNK_ROWS)
@@ -141,15 +145,15 @@ def test_units_in_schema_metadata(tmp_path):
 
 def test_refuses_existing_without_force_and_replaces_with_force(tmp_path):
     out = tmp_path / "car"
-    ds.write_dataset(out, _chunks(seed=1), {"run": 1})
+    ds.write_dataset(out, _chunks(seed=1), {**MANIFEST, "run": 1})
     with pytest.raises(ds.DatasetExistsError, match="--force"):
         ds.check_output(out, force=False)
     with pytest.raises(ds.DatasetExistsError, match="--force"):
-        ds.write_dataset(out, _chunks(seed=2), {"run": 2})
+        ds.write_dataset(out, _chunks(seed=2), {**MANIFEST, "run": 2})
     assert ds.load(out).manifest["run"] == 1
 
     assert ds.check_output(out, force=True) == out
-    ds.write_dataset(out, _chunks(seed=2), {"run": 2}, force=True)
+    ds.write_dataset(out, _chunks(seed=2), {**MANIFEST, "run": 2}, force=True)
     loaded = ds.load(out, verify=True)
     assert loaded.manifest["run"] == 2
     expected = _concat(_chunks(seed=2), "truth")["yaw"]
@@ -201,7 +205,7 @@ def test_failure_midway_leaves_nothing(tmp_path, exc, threads):
 
 def test_failure_midway_keeps_existing_dataset(tmp_path):
     out = tmp_path / "car"
-    ds.write_dataset(out, _chunks(seed=1), {"run": 1})
+    ds.write_dataset(out, _chunks(seed=1), {**MANIFEST, "run": 1})
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     with pytest.raises(Boom):
         ds.write_dataset(out, _failing(_chunks(seed=2), 3), {"run": 2}, force=True)
@@ -323,9 +327,9 @@ def test_to_numpy_handles_offsets_and_chunks():
 
 def test_relative_paths(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    ds.write_dataset("outputs/car/", _chunks(), {})
+    ds.write_dataset("outputs/car/", _chunks(), MANIFEST)
     assert ds.load("outputs/car", verify=True).truth.shape == (sum(CHUNK_ROWS), 32)
     monkeypatch.chdir(tmp_path / "outputs" / "car")
-    ds.write_dataset(".", _chunks(seed=5), {"run": 5}, force=True)
+    ds.write_dataset(".", _chunks(seed=5), {**MANIFEST, "run": 5}, force=True)
     assert ds.load(tmp_path / "outputs" / "car", verify=True).manifest["run"] == 5
     assert _leftovers(tmp_path / "outputs") == []

@@ -15,11 +15,21 @@ from __future__ import annotations
 
 import functools
 import importlib
+import sys
 from importlib.metadata import entry_points
 
 from .base import Plugin, Run, Sensor
 
-__all__ = ["ENTRY_POINT_GROUP", "MODULES", "Plugin", "Run", "Sensor", "plugin", "plugins"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "MODULES",
+    "Plugin",
+    "Run",
+    "Sensor",
+    "broken",
+    "plugin",
+    "plugins",
+]
 
 #: The built-in sensors.  The IMU's own errors come first: the aiding sensors see the true motion,
 #: not what the IMU outputs.
@@ -40,17 +50,78 @@ def _load(module_name: str) -> Plugin:
     return found
 
 
+def _entry_point_text(ep) -> str:
+    """``entry point 'name = value' of distribution 'dist'`` for messages."""
+    dist = getattr(ep, "dist", None)
+    name = getattr(dist, "name", None) if dist is not None else None
+    version = getattr(dist, "version", None) if dist is not None else None
+    where = f"distribution {name} {version}" if name else "an unknown distribution"
+    return f"the {ENTRY_POINT_GROUP} entry point '{ep.name} = {ep.value}' of {where}"
+
+
+def _load_entry_point(ep) -> Plugin:
+    """The plug-in an entry point names; ValueError with the reason when it is broken."""
+    try:
+        module = importlib.import_module(ep.module)
+        found = getattr(module, ep.attr, None) if ep.attr else getattr(module, "PLUGIN", None)
+    except Exception as exc:  # noqa: BLE001 - any failure of foreign code is the plug-in's
+        reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+        raise ValueError(f"importing {ep.module} raised {reason}") from None
+    if not isinstance(found, Plugin):
+        what = f"{ep.module}:{ep.attr}" if ep.attr else f"{ep.module}.PLUGIN"
+        raise ValueError(
+            f"{what} is {'missing' if found is None else type(found).__name__}; a sensor module "
+            "must end with PLUGIN = imusim.sensors.Plugin(...)"
+        )
+    return found
+
+
+#: Broken entry-point plug-ins found by :func:`plugins`: profile key (the plug-in's own key when
+#: it could be read, else the entry point's name) -> the paragraph that refuses it.
+_BROKEN: dict[str, str] = {}
+
+
 @functools.cache
 def plugins() -> tuple[Plugin, ...]:
-    """Every registered sensor plug-in, built-in ones first, in the order they run."""
-    names = list(MODULES)
-    names += [ep.value for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.value not in names]
-    found = tuple(_load(n) for n in names)
-    keys = [p.key for p in found]
-    duplicated = sorted({k for k in keys if keys.count(k) > 1})
-    if duplicated:
-        raise TypeError(f"two sensor plug-ins claim the profile key(s) {duplicated}")
-    return found
+    """Every registered sensor plug-in, built-in ones first, in the order they run.
+
+    A broken entry-point plug-in (it raises at import, has no ``PLUGIN`` or claims the key of
+    another sensor) is left out, with one warning line on stderr naming its distribution and
+    entry point; a profile that uses its key is refused (:func:`broken`).
+    """
+    found = [_load(n) for n in MODULES]
+    keys = {p.key: "built-in" for p in found}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.value in MODULES:
+            continue
+        where = _entry_point_text(ep)
+        try:
+            plug = _load_entry_point(ep)
+            if plug.key in keys:
+                owner = keys[plug.key]
+                raise ValueError(
+                    f"it claims the profile key {plug.key!r}, which the {owner} sensor "
+                    f"{'' if owner == 'built-in' else 'of ' + owner + ' '}already has"
+                )
+        except ValueError as exc:
+            key = ep.name
+            text = f"{where}: {exc}; the plug-in is skipped (fix or uninstall that distribution)"
+            _BROKEN.setdefault(key, text)
+            sys.stderr.write(f"warning: {text}\n")
+            continue
+        keys[plug.key] = where
+        found.append(plug)
+    return tuple(found)
+
+
+def broken(key: str) -> str | None:
+    """The paragraph refusing a profile block ``key`` of a broken plug-in, or None."""
+    if any(p.key == key for p in plugins()):
+        return None  # a working sensor has the key (a broken one claimed it in vain)
+    text = _BROKEN.get(key)
+    if text is None:
+        return None
+    return f"{key}: no sensor can read this block: {text}"
 
 
 def plugin(key: str) -> Plugin:

@@ -483,9 +483,12 @@ def check_dataset(path: str | os.PathLike, require: Iterable[str] = ()) -> dict:
                 "its t differs from truth.parquet's; the two tables must hold the same epochs "
                 "row for row",
             )
-    from .manifest import check_fields
+    from .manifest import FieldError, check_fields
 
-    check_fields(path, manifest)  # the manifest's other fields, now that the tables are sound
+    try:
+        check_fields(path, manifest)  # the manifest's other fields, now the tables are sound
+    except FieldError as exc:
+        raise DatasetError(exc.path, exc.reason) from None
     return manifest
 
 

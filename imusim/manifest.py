@@ -20,7 +20,20 @@ import numpy as np
 import pyarrow.parquet as pq
 from pydantic import ValidationError
 
-__all__ = ["check_fields"]
+__all__ = ["FieldError", "check_fields"]
+
+
+class FieldError(ValueError):
+    """A manifest field that is missing, malformed or disagrees with the tables.
+
+    :func:`imusim.dataset.check_dataset` raises it as its :class:`imusim.dataset.DatasetError`
+    (this module does not import :mod:`imusim.dataset`, which imports it).
+    """
+
+    def __init__(self, path, reason: str):
+        self.path, self.reason = str(path), reason
+        super().__init__(f"{self.path}: {reason}")
+
 
 #: Relative tolerance on one step of ``t`` against 1 / rate: t is written as the correctly
 #: rounded j / rate (+ offset), so a step differs from 1 / rate by float rounding of t only
@@ -29,9 +42,7 @@ STEP_RTOL = 1e-6
 
 
 def _fail(mpath: Path, key: str, what: str, allowed: str):
-    from .dataset import DatasetError
-
-    raise DatasetError(mpath, f"{key} {what}; {allowed}")
+    raise FieldError(mpath, f"{key} {what}; {allowed}")
 
 
 def _describe(value: Any) -> str:
@@ -44,7 +55,7 @@ _MISSING = object()
 
 
 def _number(mpath, block, key, *, low, high, low_open=True, allowed, prefix="") -> float:
-    """A finite real (not a bool) within (low, high] (or [low, high]), or DatasetError."""
+    """A finite real (not a bool) within (low, high] (or [low, high]), or FieldError."""
     value = block.get(key, _MISSING)
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
     ok = ok and math.isfinite(value) and (value > low if low_open else value >= low)
@@ -170,7 +181,7 @@ def _max_rate() -> float:
 
 
 def _start(mpath: Path, key: str, value):
-    """A start time parsed (an aware UTC datetime), or DatasetError naming ``key``."""
+    """A start time parsed (an aware UTC datetime), or FieldError naming ``key``."""
     from .messages import describe
     from .timebase import parse_start_time
 
@@ -183,14 +194,13 @@ def _start(mpath: Path, key: str, value):
 
 
 def _profile_issues(mpath: Path, issues) -> None:
-    from .dataset import DatasetError
     from .messages import format_path
 
     parts = []
     for p, m in issues:
         p = p if isinstance(p, str) else format_path(p)
         parts.append(f"profile.{p}: {m}" if p else f"profile: {m}")
-    raise DatasetError(
+    raise FieldError(
         mpath, f"{'; '.join(parts)} (the manifest's resolved profile must be a valid profile)"
     ) from None
 
@@ -213,7 +223,7 @@ def check_fields(path: str | Path, manifest: dict) -> None:
 
     Raises
     ------
-    imusim.dataset.DatasetError
+    FieldError
         One paragraph naming ``<folder>/manifest.json``, the key path, what is wrong and what
         is allowed.
     """
@@ -303,10 +313,8 @@ def _check_tables(path, mpath, manifest, configs, rate, duration) -> None:
                 ref = t[1] - t[0]
                 bad = np.abs(np.diff(t) - ref) > STEP_RTOL * ref
                 if bad.any():
-                    from .dataset import DatasetError
-
                     k = int(np.flatnonzero(bad)[0])
-                    raise DatasetError(
+                    raise FieldError(
                         path / f"{name}.parquet",
                         f"t is not uniformly spaced: it steps by {float(t[k + 1] - t[k])!r} s "
                         f"after steps of {float(ref)!r} s; IMU epochs are k / imu_rate_hz",

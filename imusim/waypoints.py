@@ -41,6 +41,7 @@ from numpy.polynomial import polynomial as _poly
 from . import earth
 from .motion import POSITION_NODES, POSITION_SUB_PIECE_S
 from .segments import MAX_SPEED_MPS, MIN_DURATION_S
+from .waypoint_bounds import check_bounds
 
 __all__ = ["fly_waypoints", "leg_horizontal"]
 
@@ -438,12 +439,9 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
     return heading, leg.unwrap, leg.climb_first
 
 
-#: Polar semi-axis of WGS-84 [m]: no point of the ellipsoid is nearer the centre.
-_B_M = earth.B
-
-
-def _goals(b, seg, origin, start_h):
-    """Geodetic goal (lat, lon [rad], h [m]) of every point, as the legs aim at them."""
+def _goals(seg, origin, start_h):
+    """Geodetic goal (lat, lon [rad], h [m] or None for the height kept) of every point, as the
+    legs aim at them."""
     out = []
     for point in seg.points:
         if point.lat_deg is not None:
@@ -454,70 +452,6 @@ def _goals(b, seg, origin, start_h):
             h = None if point.up_m is None else start_h + float(point.up_m)
         out.append((*goal_ll, h))
     return out
-
-
-def leg_distance_bound(a, b_, r_min_m):
-    """A lower bound [m] on the length of any path from ``a`` to ``b_`` (lat, lon [rad]) that
-    stays at least ``r_min_m`` from the Earth's centre: the great-circle arc of radius
-    ``r_min_m`` between their geocentric directions (the radial projection onto that sphere
-    shortens no path outside it)."""
-    u = _ecef((a[0], a[1], 0.0))
-    v = _ecef((b_[0], b_[1], 0.0))
-    angle = math.atan2(float(np.linalg.norm(np.cross(u, v))), float(np.dot(u, v)))
-    return r_min_m * angle
-
-
-def _check_bounds(b, seg, path, origin, start_h):
-    """Refuse, before any leg is flown, a segment whose legs cannot fit the run's limits.
-
-    The time of each leg is bounded below by its length (bounded below by
-    :func:`leg_distance_bound`) over the highest speed it can fly (the larger of the speed at
-    its start and at its point; a timed point's arrival is its own ``time_s``).  The run up to
-    a point must last at most MAX_DURATION_S and hold at most MAX_EPOCHS epochs at the IMU rate.
-    Building a leg of days first would take minutes and gigabytes only to be refused.
-    """
-    from .motion import PathError
-    from .profile import MAX_EPOCHS
-    from .segments import ALT_RANGE_M, MAX_DURATION_S
-
-    # A path at height h >= ALT_RANGE_M[0] stays at least b + min(0, h_min) from the centre.
-    r_min = _B_M + min(0.0, ALT_RANGE_M[0])
-    t, v, t0 = b.t, b.s, b.t
-    here = origin
-    goals = _goals(b, seg, origin, start_h)
-    for i, (point, goal) in enumerate(zip(seg.points, goals, strict=True)):
-        key = f"{path}.points[{i}]"
-        d = leg_distance_bound(here, goal, r_min)
-        here = goal
-        if point.time_s is not None:
-            t = t0 + float(point.time_s)
-            v = MAX_SPEED_MPS  # the cruise speed follows from the time: at most the limit
-            how = f"it is timed to arrive at time_s {point.time_s:.6g} s"
-        else:
-            top = max(v, 0.0 if point.speed_mps is None else float(point.speed_mps))
-            if not top > 0.0:
-                return  # stopped with no speed to go: the leg itself says so
-            t += d / top
-            v = v if point.speed_mps is None else float(point.speed_mps)
-            how = (
-                f"it is at least {d:.6g} m from the previous point (the great-circle distance), "
-                f"at least {d / top:.6g} s at {top:.6g} m/s (the highest speed of the leg)"
-            )
-        if t > MAX_DURATION_S:
-            raise PathError(
-                key,
-                f"{how}, so the run would last at least {t:.6g} s by this point; imusim flies "
-                f"runs of at most {MAX_DURATION_S:.0f} s (10 days): move the point nearer or "
-                "give it a higher speed_mps",
-            )
-        epochs = t * b.rate_hz + 1.0
-        if epochs > MAX_EPOCHS:
-            raise PathError(
-                key,
-                f"{how}, so the run would hold at least {epochs:.4g} epochs at imu_rate_hz "
-                f"{b.rate_hz:.6g} Hz by this point; imusim writes at most {MAX_EPOCHS:,}: lower "
-                "the rate, or move the point nearer",
-            )
 
 
 def fly_waypoints(b, seg, path, lat0, lon0):
@@ -563,7 +497,7 @@ def fly_waypoints(b, seg, path, lat0, lon0):
     geo = _geodetic_end(b.pieces, (lat0, lon0, b.h - dh))
     origin = geo
     done = len(b.pieces)  # the pieces whose end ``geo`` is
-    _check_bounds(b, seg, path, origin, start_h)
+    check_bounds(b, seg, path, origin, _goals(seg, origin, start_h))
     misses, arrivals = [], []
     t0 = b.t
     for i, point in enumerate(seg.points):

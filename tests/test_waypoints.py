@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
@@ -347,3 +347,111 @@ def test_a_point_straight_behind():
     assert max(_misses(traj, 0.0, _tangent_points(traj, 0.0, points))) < 1e-7
     idx, tau = traj._locate(np.linspace(0.0, traj.duration, 20_001))
     assert np.max(np.abs(traj._s(idx, tau) * traj._psi(idx, tau, 1))) <= 2.0 * (1 + 1e-9)
+
+
+# -- bounds checked before a leg is built (imusim/waypoint_bounds.py) ---------------------------
+
+#: The polar semi-axis less 1 km (the lowest altitude allowed): no path is nearer the centre.
+_R_MIN = _A * (1.0 - _F) - 1000.0
+_TEN_DAYS_S = 864_000.0
+
+
+def _arc_bound(lat0, lon0, lat1, lon1):
+    """The great-circle arc [m] on a sphere of _R_MIN between the points' geocentric
+    directions: no path above the ellipsoid between them is shorter."""
+    u, v = _ecef(lat0, lon0, 0.0), _ecef(lat1, lon1, 0.0)
+    return _R_MIN * math.atan2(np.linalg.norm(np.cross(u, v)), np.dot(u, v))
+
+
+def test_the_antipode_is_refused_before_anything_is_built(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    profile = tmp_path / "far.yaml"
+    profile.write_text(
+        "vehicle: car\nimu_rate_hz: 100\n"
+        "initial: {lat_deg: 0.5, lon_deg: 0.5, alt_m: 0, heading_deg: 0, speed_mps: 10}\n"
+        "segments:\n  - waypoints:\n      points: [{lat_deg: -0.5, lon_deg: -179.5}]\n"
+    )
+    started = time.perf_counter()
+    r = subprocess.run(
+        [sys.executable, "-m", "imusim", "generate", "-p", profile, "-o", tmp_path / "out"],
+        capture_output=True,
+        text=True,
+        timeout=60,  # a hang guard only: the refusal takes well under a second of CPU
+        env=dict(os.environ),
+    )
+    elapsed = time.perf_counter() - started
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith(f"error: {profile}: segments[0].waypoints.points[0]: ")
+    assert "864000 s" in r.stderr and r.stderr.count("\n") == 1
+    # The bound it states is the arc, to the metre.
+    bound = _arc_bound(*np.radians([0.5, 0.5, -0.5, -179.5]))
+    assert f"{bound:.6g} m" in r.stderr, (bound, r.stderr)
+    assert not (tmp_path / "out").exists()
+    assert elapsed < 60
+
+
+@settings(
+    max_examples=12,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
+@given(
+    lat=st.floats(-89.0, 89.0),
+    lon=st.floats(-180.0, 180.0),
+    speed=st.floats(1.0, 20.0),
+    rate=st.sampled_from([100.0, 1000.0, 10000.0]),
+)
+def test_far_points_are_refused_by_the_bound_they_break(lat, lon, speed, rate):
+    """Refused exactly when the independent lower bound on the leg's time breaks a limit
+    (10 days, or MAX_EPOCHS epochs at the IMU rate), and then at once; a point the bound does
+    not refuse is not refused for that reason (the cheap legs among them are built)."""
+    from imusim.profile import MAX_EPOCHS
+
+    initial = {**INITIAL, "speed_mps": 5.0}
+    d = _arc_bound(*np.radians([initial["lat_deg"], initial["lon_deg"], lat, lon]))
+    t_min = d / max(5.0, speed)
+    limit = min(_TEN_DAYS_S, (MAX_EPOCHS - 1) / rate)
+    assume(abs(t_min - limit) > 0.01 * limit)  # clear of the threshold either way
+    assume(t_min > limit or d < 3000.0)  # a far leg within the limits takes long to build
+    prof = {
+        "vehicle": "car",
+        "imu_rate_hz": rate,
+        "initial": initial,
+        "segments": [
+            {"waypoints": {"points": [{"lat_deg": lat, "lon_deg": lon, "speed_mps": speed}]}}
+        ],
+    }
+    try:
+        traj = build_trajectory(profile_from_dict(prof))
+    except ProfileError as exc:
+        text = str(exc)
+        breaks = "864000 s" in text or f"{MAX_EPOCHS:,}" in text
+        assert breaks == (t_min > limit), (t_min, limit, text)
+        return
+    assert t_min < limit
+    assert traj.duration >= t_min
+
+
+def test_a_climb_after_a_turn_to_a_near_point_is_flown_before_the_turn():
+    """up_m: 5 to a point 300 m away after a turn: the turn-then-climb aim has no fixed point
+    there (the climb's ground run moves the aim with the heading), so the leg climbs first, and
+    meets the point in height too."""
+    for vehicle in ("car", "aircraft"):
+        pts = [{"north_m": 300, "east_m": 0, "up_m": 5}]
+        d = {
+            "vehicle": vehicle,
+            "imu_rate_hz": 100,
+            "initial": {**INITIAL, "speed_mps": 10.0},
+            "segments": [
+                {"turn": {"angle_deg": 90, "rate_dps": 10}},
+                {"waypoints": {"points": pts}},
+            ],
+        }
+        traj = build_trajectory(profile_from_dict(d))
+        t0 = float(traj.segment_starts[1])
+        misses = _misses(traj, t0, _tangent_points(traj, t0, pts))
+        assert max(misses) < 1e-7, (vehicle, misses)

@@ -41,6 +41,7 @@ from numpy.polynomial import polynomial as _poly
 from . import earth
 from .motion import POSITION_NODES, POSITION_SUB_PIECE_S
 from .segments import MAX_SPEED_MPS, MIN_DURATION_S
+from .waypoint_bounds import check_bounds
 
 __all__ = ["fly_waypoints", "leg_horizontal"]
 
@@ -203,6 +204,9 @@ class _Leg:
         self.lat_ramp, self.acc_ramp, self.climb_ramp = lat_ramp, acc_ramp, climb_ramp
         self.h_target, self.target_speed = h_target, speed
         self.unwrap = False  # set by _plan
+        #: Climb before the turn (set by _plan): only where the turn-then-climb aim does not
+        #: converge, a point too near for the climb's ground run after the turn.
+        self.climb_first = False
 
     def turn(self, b, heading):
         # Unwrapped only where _plan found the shorter way round not to converge.
@@ -274,6 +278,25 @@ def _aim(start, leg, target, heading):
     return heading, False
 
 
+def _turn_heading(start, leg, target, hint):
+    """Heading of the turn toward ``target`` from ``start`` and whether its aim converged (see
+    :func:`_plan` for the way round)."""
+    aim = math.atan2(*(target - start.ne)[::-1])
+    if hint is not None and hint[1]:
+        leg.unwrap = True
+        return _aim(start, leg, target, hint[0] + math.remainder(aim - hint[0], 2 * math.pi))
+    leg.unwrap = False
+    heading, ok = _aim(start, leg, target, aim)
+    if not ok:
+        leg.unwrap = True
+        first = start.psi + math.remainder(aim - start.psi, 2.0 * math.pi)
+        heading, ok = _aim(start, leg, target, first)
+        if not ok:
+            leg.unwrap = False
+            heading, ok = _aim(start, leg, target, aim)
+    return heading, ok
+
+
 def _plan(b, leg, target, speed_first, hint=None):
     """Heading, distance left after the turn and climb, straight run [m] and arrival time [s]
     of a leg flown from builder ``b`` (not changed): with ``speed_first`` the speed change comes
@@ -282,26 +305,24 @@ def _plan(b, leg, target, speed_first, hint=None):
     The turn is the shorter way round (at most 180 deg) unless that iteration does not
     converge: for a point almost straight behind, the turn's own offset moves the aim across
     180 deg and the way flips at every step; the turn is then unwrapped (``leg.unwrap``), and
-    may go a little past 180 deg.  ``hint``, the ``(heading, unwrap)`` of a plan to a nearby
-    target, keeps the way of an unwrapped turn: a re-aimed leg must not flip it.
+    may go a little past 180 deg.  ``hint``, the ``(heading, unwrap, climb_first)`` of a plan
+    to a nearby target, keeps the way of an unwrapped turn: a re-aimed leg must not flip it;
+    its third item keeps a climb flown before the turn (``leg.climb_first``) before it.
     """
     start = _sim(b)
     if speed_first:
         leg.speed(start)
-    aim = math.atan2(*(target - start.ne)[::-1])
-    if hint is not None and hint[1]:
-        leg.unwrap = True
-        heading, _ = _aim(start, leg, target, hint[0] + math.remainder(aim - hint[0], 2 * math.pi))
-    else:
-        leg.unwrap = False
-        heading, ok = _aim(start, leg, target, aim)
-        if not ok:
-            leg.unwrap = True
-            first = start.psi + math.remainder(aim - start.psi, 2.0 * math.pi)
-            heading, ok = _aim(start, leg, target, first)
-            if not ok:
-                leg.unwrap = False
-                heading, _ = _aim(start, leg, target, aim)
+    leg.climb_first = hint is not None and hint[2]
+    if leg.climb_first:
+        leg.climb(start)
+    heading, ok = _turn_heading(start, leg, target, hint)
+    if not ok and not leg.climb_first and abs(leg.h_target - start.h) >= 1e-9:
+        # The climb after the turn moves the aim with the heading; for a point nearer than its
+        # ground run the iteration has no fixed point.  Climbing first keeps the turn's aim as
+        # that of a level leg.
+        leg.climb_first = True
+        leg.climb(start)
+        heading, ok = _turn_heading(start, leg, target, None)
     sim = _sim(start)
     leg.turn(sim, heading)
     leg.climb(sim)
@@ -377,6 +398,7 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
         )
     leg = _Leg(seg, key, lat_ramp, acc_ramp, climb_ramp, h_target, speed)
     first = t_arrive is not None  # a timed leg changes speed first, then cruises
+    h_start = b.h
     heading, along, run, _ = _plan(b, leg, target, first, hint)
     if run < 0.0:
         raise PathError(
@@ -388,6 +410,8 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
         )
     if first:
         leg.speed(b)
+    if leg.climb_first:
+        leg.climb(b)
     leg.turn(b, heading)
     leg.climb(b)
     if run > 0.0:
@@ -395,6 +419,16 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
     if not first:
         leg.speed(b)
     miss = float(np.hypot(*(b.ne - target)))
+    if not miss <= 1e-3 and abs(h_target - h_start) >= 1e-9:
+        # Neither the climb after the turn nor before it fits: the height change is the cause.
+        height = "alt_m" if point.lat_deg is not None else "up_m"
+        raise PathError(
+            f"{key}.{height}",
+            f"the leg ends {miss:.6g} m from the point: the point is too near for the turn "
+            f"toward it and the climb of {abs(h_target - h_start):.6g} m ({height}) at "
+            f"climb_angle_deg {seg.climb_angle_deg:.6g}, in either order; move it farther, "
+            "change its height less or raise climb_angle_deg",
+        )
     if not miss <= 1e-3:
         raise PathError(
             key,
@@ -402,7 +436,22 @@ def _fly_leg(b, seg, key, ramps, point, target, h_target, t_arrive, hint=None):
             "for the turn (inside the turning circle at this speed and lat_accel_mps2); "
             "move it farther, slow down or raise lat_accel_mps2",
         )
-    return heading, leg.unwrap
+    return heading, leg.unwrap, leg.climb_first
+
+
+def _goals(seg, origin, start_h):
+    """Geodetic goal (lat, lon [rad], h [m] or None for the height kept) of every point, as the
+    legs aim at them."""
+    out = []
+    for point in seg.points:
+        if point.lat_deg is not None:
+            goal_ll = math.radians(point.lat_deg), math.radians(point.lon_deg)
+            h = None if point.alt_m is None else float(point.alt_m)
+        else:
+            goal_ll = _offset_point(origin, float(point.north_m), float(point.east_m))
+            h = None if point.up_m is None else start_h + float(point.up_m)
+        out.append((*goal_ll, h))
+    return out
 
 
 def fly_waypoints(b, seg, path, lat0, lon0):
@@ -448,6 +497,7 @@ def fly_waypoints(b, seg, path, lat0, lon0):
     geo = _geodetic_end(b.pieces, (lat0, lon0, b.h - dh))
     origin = geo
     done = len(b.pieces)  # the pieces whose end ``geo`` is
+    check_bounds(b, seg, path, origin, _goals(seg, origin, start_h))
     misses, arrivals = [], []
     t0 = b.t
     for i, point in enumerate(seg.points):

@@ -36,11 +36,11 @@ the call, and :class:`DaskExecutor`, the workers of an existing ``dask.distribut
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
 import os
-import shutil
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +48,19 @@ from typing import Any
 
 import numpy as np
 
+from .batch_folder import (
+    BATCH_FILE,
+    BATCH_FORMAT,
+    CLAIM_FILE,
+    BatchError,
+    prepare,
+    remove_run,
+    run_folders,
+    run_name,
+    write_json,
+)
 from .interrupt import worker_signals
+from .ownership import release
 from .windows import frozen_heap
 
 __all__ = [
@@ -67,25 +79,12 @@ __all__ = [
     "table_files",
 ]
 
-#: The batch manifest, beside the run folders.
-BATCH_FILE = "batch.json"
-#: Format of the batch manifest.
-BATCH_FORMAT = "imusim-batch/1"
 #: Most runs of a batch: the run folders are named with five digits.
 MAX_BATCH_RUNS = 100_000
 
 
-class BatchError(Exception):
-    """The batch cannot be written to that folder (one paragraph naming it and why)."""
-
-
 class DaskMissingError(ImportError):
     """``--scheduler`` needs dask.distributed, which is not installed."""
-
-
-def run_name(i: int) -> str:
-    """The folder of run ``i``: ``run=00042`` (a Hive partition ``run`` = 42)."""
-    return f"run={i:05d}"
 
 
 def run_seed(seed: int, i: int) -> int:
@@ -280,6 +279,8 @@ class _BatchJob:
     duration_s: float | None
     compression: str | None
     redo: bool
+    # The file names imusim writes in a run folder: a redone run removes these and no others.
+    names: frozenset = frozenset()
     # --jobs J bounds the cores: a run computes its windows and writes its files in one thread
     # (measured on car.yaml: 11% less time per run than with writer threads, even alone).
     window_workers: int | None = 1
@@ -342,17 +343,34 @@ def _forget_truth() -> None:
     _truth = None
 
 
-def _complete(folder: Path, run) -> dict | None:
-    """The manifest of the run folder when it is the complete, undamaged run ``run``."""
+def _checked(folder: Path, run) -> tuple[dict | None, str]:
+    """The manifest of the run folder when it is the complete, undamaged run ``run`` (else
+    None), and why it is not, in words."""
     from .dataset import DatasetError, check_dataset
 
     try:
         manifest = check_dataset(folder)
-    except (DatasetError, OSError, ValueError):
-        return None
+    except (DatasetError, OSError, ValueError) as exc:
+        return None, f"it is damaged or unfinished: {exc}"
     expected = _normal({**run.manifest, "conventions": run.conventions})
     found = {k: v for k, v in manifest.items() if k != "files"}
-    return manifest if found == expected else None
+    if found != expected:
+        return None, "its manifest is not the one this request gives"
+    return manifest, ""
+
+
+def _complete(folder: Path, run) -> dict | None:
+    """The manifest of the run folder when it is the complete, undamaged run ``run``."""
+    return _checked(folder, run)[0]
+
+
+def _why_redone(job: _BatchJob, i: int) -> str | None:
+    """Why the existing run folder ``i`` would be redone, or None when it is kept."""
+    folder = Path(job.out) / run_name(i)
+    if folder.is_symlink() or not folder.is_dir():
+        return "it is not a folder"
+    manifest, why = _checked(folder, _plan(job, run_seed(job.seed, i)))
+    return None if manifest is not None else why
 
 
 def _record(i: int, seed: int, folder: Path, manifest: dict, kept: bool) -> dict:
@@ -372,9 +390,10 @@ def _batch_run(job: _BatchJob, i: int) -> dict:
         manifest = None if job.redo else _complete(folder, run)
         if manifest is not None:
             return _record(i, seed, folder, manifest, kept=True)
-        # Damaged, unfinished or of another request: it is a run folder of this batch (the
-        # batch manifest says so), and is redone from scratch.
-        _remove(folder)
+        # Damaged, unfinished or of another request: it is redone from scratch, removing only
+        # imusim's files (prepare refused the batch if the folder held anything else).
+        why = "--force redoes every run" if job.redo else "it is damaged or unfinished"
+        remove_run(folder, job.names, why)
     write_dataset(
         folder,
         run.chunks(workers=job.window_workers, truth=_shared_truth(job, run)),
@@ -386,67 +405,6 @@ def _batch_run(job: _BatchJob, i: int) -> dict:
     )
     manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
     return _record(i, seed, folder, manifest, kept=False)
-
-
-def _remove(folder: Path) -> None:
-    if folder.is_symlink() or not folder.is_dir():
-        folder.unlink()
-    else:
-        shutil.rmtree(folder)
-
-
-def _write_json(path: Path, obj: dict) -> None:
-    """Write ``obj`` to ``path`` atomically (a reader sees the old or the new file)."""
-    from .writer import _dumps
-
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(_dumps(obj) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def _run_folders(out: Path) -> list[int]:
-    found = []
-    for entry in os.scandir(out):
-        name = entry.name
-        if name.startswith("run=") and name[4:].isdigit() and len(name) == 9:
-            found.append(int(name[4:]))
-    return sorted(found)
-
-
-def _prepare(out: Path, request: dict, runs: int, force: bool) -> bool:
-    """Check that the batch may be written to ``out``; return whether every run is redone."""
-    if not os.path.lexists(out):
-        out.mkdir(parents=True)
-        return False
-    if out.is_symlink() or not out.is_dir():
-        raise BatchError(f"{out} exists and is not a folder; choose another output path.")
-    bfile = out / BATCH_FILE
-    if not bfile.is_file():
-        if any(os.scandir(out)):
-            raise BatchError(
-                f"{out} is not empty and holds no {BATCH_FILE}, so it is not an imusim batch; "
-                "it is left untouched (even with --force): choose another output path."
-            )
-        return False
-    try:
-        previous = json.loads(bfile.read_text(encoding="utf-8"))
-        same = previous.get("format") == BATCH_FORMAT and previous.get("request") == request
-    except (OSError, ValueError, AttributeError):
-        same = False
-    extra = [i for i in _run_folders(out) if i >= runs]
-    if not force and not same:
-        raise BatchError(
-            f"{out} holds a batch of another request (profile, seed, rate, duration, IMU or "
-            "compression differ); pass --force to redo its runs, or choose another output path."
-        )
-    if extra and not force:
-        raise BatchError(
-            f"{out} holds {len(extra)} run(s) beyond the {runs} asked for (from "
-            f"{run_name(extra[0])}); pass --force to remove them, or ask for more runs."
-        )
-    for i in extra:
-        _remove(out / run_name(i))
-    return not same
 
 
 def generate_batch(
@@ -529,42 +487,53 @@ def generate_batch(
     # The executor first: a missing dask or an unreachable scheduler fails before any folder.
     with executor_for(jobs, scheduler, chunksize=1) as ex:
         out = Path(os.path.abspath(out))
-        redo = _prepare(out, request, runs, force)
-        # --jobs J bounds the cores: J runs share them, one thread each.  Only a single run with
-        # the cores unbounded spreads its windows and its writing over them, as generate does.
-        single = runs == 1 and jobs is None and scheduler is None
-        job = _BatchJob(
-            resolved, str(out), int(seed), rate_hz, imu, duration_s, compression, redo,
-            None if single else 1, single,
-        )  # fmt: skip
-        listing = [
-            {"run": i, "path": run_name(i), "seed": run_seed(seed, i), "entropy": int(seed),
-             "spawn_key": [i]}
-            for i in range(runs)
-        ]  # fmt: skip
-        batch = {
-            "format": BATCH_FORMAT,
-            "request": request,
-            "runs": runs,
-            "seeding": "run i: numpy.random.SeedSequence(seed, spawn_key=(i,))"
-            ".generate_state(1)[0] (= SeedSequence(seed).spawn(runs)[i])",
-            "partitioning": "hive: run=NNNNN/<table>.parquet, run = i",
-            "complete": False,
-            "run_list": listing,
-        }
-        _write_json(out / BATCH_FILE, batch)  # what a rerun compares its request to
-        records: dict[int, dict] = {}
+        job = dataclasses.replace(job, out=str(out))
+        redo, names, held = prepare(out, request, runs, force, lambda i: _why_redone(job, i))
         try:
-            for _, rec in ex.map_unordered(_batch_run, range(runs), job):
-                records[rec["run"]] = rec
-                if progress is not None:
-                    progress(rec)
+            # --jobs J bounds the cores: J runs share them, one thread each.  Only a single run
+            # with the cores unbounded spreads its windows and its writing over them, as
+            # generate does.
+            single = runs == 1 and jobs is None and scheduler is None
+            job = dataclasses.replace(
+                job, redo=redo, names=names, window_workers=None if single else 1,
+                writer_threads=single,
+            )  # fmt: skip
+            return _run_batch(ex, job, request, runs, progress)
         finally:
-            _forget_truth()  # computed here when the runs ran in this process
+            release(out, CLAIM_FILE, held)
+
+
+def _run_batch(ex: Executor, job: _BatchJob, request: dict, runs: int, progress) -> dict:
+    """The runs of a prepared batch (its folder claimed), and its ``batch.json``."""
+    out, seed = Path(job.out), job.seed
+    listing = [
+        {"run": i, "path": run_name(i), "seed": run_seed(seed, i), "entropy": int(seed),
+         "spawn_key": [i]}
+        for i in range(runs)
+    ]  # fmt: skip
+    batch = {
+        "format": BATCH_FORMAT,
+        "request": request,
+        "runs": runs,
+        "seeding": "run i: numpy.random.SeedSequence(seed, spawn_key=(i,))"
+        ".generate_state(1)[0] (= SeedSequence(seed).spawn(runs)[i])",
+        "partitioning": "hive: run=NNNNN/<table>.parquet, run = i",
+        "complete": False,
+        "run_list": listing,
+    }
+    write_json(out / BATCH_FILE, batch)  # what a rerun compares its request to
+    records: dict[int, dict] = {}
+    try:
+        for _, rec in ex.map_unordered(_batch_run, range(runs), job):
+            records[rec["run"]] = rec
+            if progress is not None:
+                progress(rec)
+    finally:
+        _forget_truth()  # computed here when the runs ran in this process
     for entry in listing:
         entry["files"] = records[entry["run"]]["files"]
     batch["complete"] = True
-    _write_json(out / BATCH_FILE, batch)
+    write_json(out / BATCH_FILE, batch)
     return batch
 
 
@@ -576,7 +545,7 @@ def generate_batch(
 def table_files(out, table: str) -> list[str]:
     """The files of ``table`` of every run of the batch ``out``, in run order."""
     out = Path(out)
-    return [str(out / run_name(i) / f"{table}.parquet") for i in _run_folders(out)
+    return [str(out / run_name(i) / f"{table}.parquet") for i in run_folders(out)
             if (out / run_name(i) / f"{table}.parquet").is_file()]  # fmt: skip
 
 

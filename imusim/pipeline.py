@@ -24,6 +24,29 @@ from .trajectory import Trajectory, build_trajectory
 from .windows import truth_windows, window_workers
 from .writer import check_output, write_dataset
 
+#: How far [s] past a profile's end a requested duration may be and still be its end (the sum
+#: of the segments' durations is rounded; an epoch is never that close to the end).
+DURATION_TOLERANCE_S = 1e-9
+
+
+class DurationError(ValueError):
+    """``duration_s`` asks for more than the profile lasts: a run may be shortened, never
+    lengthened.  ``source``, ``profile_s`` and ``asked_s`` say which profile, how long it lasts
+    and what was asked [s]."""
+
+    def __init__(self, source: str, profile_s: float, asked_s: float) -> None:
+        self.source, self.profile_s, self.asked_s = str(source), float(profile_s), float(asked_s)
+        super().__init__(
+            f"{source}: the profile lasts {seconds_text(profile_s)} s; duration_s may shorten "
+            f"the run but not lengthen it, got {seconds_text(asked_s)} s"
+        )
+
+
+def seconds_text(t_s: float) -> str:
+    """A time [s] for a message: up to microseconds, without trailing zeros."""
+    return f"{t_s:.6f}".rstrip("0").rstrip(".")
+
+
 #: Epochs per streamed window: large enough to amortize numpy's per-call cost, small enough to
 #: keep the peak memory of a long run low.
 CHUNK_EPOCHS = 40_000
@@ -200,7 +223,8 @@ def plan(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None) -> Plan:
     """Validate a profile with its overrides and prepare its run.
 
     Parameters are those of :func:`generate`.  Raises :class:`imusim.profile.ProfileError`
-    (nothing computed) for a bad profile or override.
+    (nothing computed) for a bad profile or override, and :class:`DurationError` for a
+    ``duration_s`` longer than the profile.
     """
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"the IMU rate must be a positive number of Hz, got {rate_hz}")
@@ -215,6 +239,8 @@ def plan(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None) -> Plan:
     # the latency against the profile's duration (a shorter run just ends before them).
     profile.check_run(rate, (traj.n_epochs(rate) - 1) / rate)
     if duration_s is not None:
+        if duration_s > traj.duration + DURATION_TOLERANCE_S:
+            raise DurationError(source, traj.duration, duration_s)  # never clipped silently
         traj = traj.truncated(duration_s)
     sensors = build_sensors(profile, seed, run_of(profile, traj, rate))
     manifest = manifest_for(profile, traj, seed, source)
@@ -254,7 +280,8 @@ def generate(
         IMU error preset (``imusim.sensors.imu.GRADES``, ``"ideal"`` for none); sets or replaces
         the profile's ``imu.grade``, keeping its per-sensor keys as overrides.
     duration_s : float, optional
-        End the run at this time [s] (the motion up to it is the same as in the full run).
+        End the run at this time [s] (the motion up to it is the same as in the full run); at
+        most the profile's duration (:class:`DurationError` otherwise).
     force : bool
         Replace an existing output folder (only an imusim dataset is ever replaced).
     chunk_epochs : int
@@ -281,6 +308,8 @@ def generate(
     ------
     imusim.profile.ProfileError
         Bad profile; nothing is written.
+    DurationError
+        ``duration_s`` is longer than the profile; nothing is written.
     imusim.writer.DatasetExistsError
         ``out`` exists and may not be replaced; nothing is written.
     """

@@ -5,10 +5,12 @@ from __future__ import annotations
 import math
 import sys
 import time
+from pathlib import Path
 
 import click
 
 from .common import _fail, _fail_flag, _json, _NonEmptyPath, _read_stdin_profile, main, progress
+from .summary import batch_summary, dataset_summary, format_summary
 
 
 @main.command()
@@ -60,7 +62,15 @@ from .common import _fail, _fail_flag, _json, _NonEmptyPath, _read_stdin_profile
     help="Parquet codec [lz4, float columns BYTE_STREAM_SPLIT]; zstd is ~5% smaller and "
     "slower, none the plain files of earlier versions.",
 )
-@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print what was written as one JSON object on standard output (no summary, no bar).",
+)
+@click.option(
+    "--quiet", "-q", is_flag=True, help="No progress bar and no summary (errors are still told)."
+)
 def generate(
     profile_path,
     out,
@@ -73,12 +83,23 @@ def generate(
     jobs,
     scheduler,
     compression,
+    as_json,
     quiet,
 ):
     """Generate a dataset (truth.parquet, imu.parquet, the sensors' tables, manifest.json) from
-    a profile, or a batch of them (--runs)."""
+    a profile, or a batch of them (--runs).
+
+    Standard output stays empty unless --json is given; the summary of what was written and
+    what to do next goes to standard error (not with --quiet or --json).
+    """
     from ..batch import MAX_BATCH_RUNS
 
+    if out == "-":
+        _fail_flag(
+            "--out",
+            "takes a folder; - (standard output) is not supported for a dataset folder, which "
+            "is several files: give a folder such as outputs/car",
+        )
     if runs is not None and not 1 <= runs <= MAX_BATCH_RUNS:
         _fail_flag("--runs", f"must be a number of runs within [1, {MAX_BATCH_RUNS}], got {runs}")
     if jobs is not None and not 1 <= jobs <= 1024:
@@ -103,20 +124,26 @@ def generate(
             _fail_flag("--imu", with_choices(f"unknown grade {imu_grade!r}", imu_grade, GRADES,
                                              "known grades"))  # fmt: skip
     from ..batch import BatchError, DaskMissingError, generate_batch
+    from ..pipeline import DurationError, default_output, resolve, seconds_text
     from ..pipeline import generate as run
     from ..profile import ProfileError
     from ..writer import DatasetExistsError
 
+    silent = quiet or as_json
     started = time.perf_counter()
     bar = None
     try:
         profile = _read_stdin_profile() if profile_path == "-" else profile_path
+        target = Path(out) if out is not None else default_output(resolve(profile, rate_hz)[0])
         if runs is not None:
-            from ..pipeline import default_output, resolve
+            bar = progress(runs, "runs", unit=" runs", quiet=silent)
+            kept = []
 
-            target = out if out is not None else default_output(resolve(profile, rate_hz)[0])
-            bar = progress(runs, "runs", unit=" runs", quiet=quiet)
-            batch = generate_batch(
+            def done(rec):
+                kept.append(rec["kept"])
+                bar(1)
+
+            generate_batch(
                 profile,
                 target,
                 runs,
@@ -128,33 +155,43 @@ def generate(
                 duration_s=duration_s,
                 compression=compression,
                 force=force,
-                progress=lambda rec: bar(1),
+                progress=done,
             )
             bar.close()
-            elapsed = time.perf_counter() - started
-            click.echo(f"wrote {batch['runs']} runs to {target} in {elapsed:.2f} s")
-            return
-        from ..pipeline import plan
+            summary = batch_summary(target, runs, sum(kept), time.perf_counter() - started)
+        else:
+            _refuse_nested(target)
+            from ..pipeline import plan
 
-        epochs = None
-        if not quiet and sys.stderr.isatty():  # the bar's total costs a plan: only for a bar
-            try:
-                epochs = plan(profile, rate_hz=rate_hz, duration_s=duration_s).manifest["epochs"]
-            except Exception:  # noqa: BLE001 - the run itself reports a bad profile
-                epochs = None
-        bar = progress(epochs, "epochs", unit=" epochs", quiet=quiet or epochs is None)
-        path = run(
-            profile,
-            out,
-            seed=seed,
-            rate_hz=rate_hz,
-            imu=imu_grade,
-            duration_s=duration_s,
-            force=force,
-            compression=compression,
-            progress=bar,
+            epochs = None
+            if not silent and sys.stderr.isatty():  # the bar's total costs a plan: for a bar
+                try:
+                    epochs = plan(profile, rate_hz=rate_hz, duration_s=duration_s).manifest[
+                        "epochs"
+                    ]
+                except Exception:  # noqa: BLE001 - the run itself reports a bad profile
+                    epochs = None
+            bar = progress(epochs, "epochs", unit=" epochs", quiet=silent or epochs is None)
+            path = run(
+                profile,
+                target,
+                seed=seed,
+                rate_hz=rate_hz,
+                imu=imu_grade,
+                duration_s=duration_s,
+                force=force,
+                compression=compression,
+                progress=bar,
+            )
+            bar.close()
+            summary = dataset_summary(path, time.perf_counter() - started)
+    except DurationError as exc:
+        _fail_flag(
+            "--duration",
+            f"{exc.source} lasts {seconds_text(exc.profile_s)} s; --duration may shorten the "
+            f"run but not lengthen it, got {seconds_text(exc.asked_s)} s (give at most "
+            f"{seconds_text(exc.profile_s)}, or leave --duration out for the whole profile)",
         )
-        bar.close()
     except (ProfileError, DatasetExistsError, BatchError, DaskMissingError) as exc:
         _fail(str(exc))
     except OSError as exc:
@@ -164,20 +201,24 @@ def generate(
     finally:
         if bar is not None:
             bar.close()
-    elapsed = time.perf_counter() - started
-    click.echo(f"wrote {path} in {elapsed:.2f} s")
-    _echo_fit(path)
+    if as_json:
+        click.echo(_json(summary))
+    elif not quiet:
+        click.echo(format_summary(summary), err=True)
 
 
-def _echo_fit(path):
-    """A recorded trajectory's fit residuals (also in the manifest's ``trajectory_fit``)."""
-    import json
+def _refuse_nested(target: Path) -> None:
+    """A dataset is never written inside an imusim dataset or batch."""
+    from ..ownership import enclosing_imusim_folder
 
-    fit = json.loads((path / "manifest.json").read_text(encoding="utf-8")).get("trajectory_fit")
-    if fit:
-        from ..recorded import format_fit_report
-
-        click.echo(format_fit_report(fit))
+    found = enclosing_imusim_folder(target)
+    if found is not None:
+        folder, kind = found
+        _fail(
+            f"{target} is inside {folder}, which is an imusim {kind}; a dataset written there "
+            f"would become foreign files of that {kind} (which its checks and --force then "
+            "refuse): choose an output path outside it."
+        )
 
 
 @main.command()

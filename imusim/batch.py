@@ -488,7 +488,9 @@ def generate_batch(
     with executor_for(jobs, scheduler, chunksize=1) as ex:
         out = Path(os.path.abspath(out))
         job = dataclasses.replace(job, out=str(out))
-        redo, names, held = prepare(out, request, runs, force, lambda i: _why_redone(job, i))
+        redo, names, held = prepare(
+            out, request, runs, force, lambda i: _why_redone(job, i), first.tables
+        )
         try:
             # --jobs J bounds the cores: J runs share them, one thread each.  Only a single run
             # with the cores unbounded spreads its windows and its writing over them, as

@@ -6,8 +6,8 @@ and claims it (:func:`imusim.ownership.claim`) for the whole batch: a second imu
 the same folder is refused with the pid of the first.  A run folder that a rerun redoes (damaged
 or unfinished, of another request with ``--force``, or beyond the runs asked for with
 ``--force``) is removed file by file, and only when it holds nothing but what imusim writes
-there: its ``manifest.json`` and the ``<table>.parquet`` files of imusim's tables or of its
-manifest's and of ``batch.json``'s lists.  Anything else (a user's notes, a folder, a link)
+there: its ``manifest.json``, the ``<table>.parquet`` files of the request's tables, and the
+files its manifest or ``batch.json`` lists.  Anything else (a user's notes, a folder, a link)
 makes the rerun refuse before it changes anything, even with ``--force``.
 """
 
@@ -91,12 +91,11 @@ def _transient(name: str) -> bool:
     return name.startswith(f".{BATCH_FILE}.") and name.endswith(".tmp")
 
 
-def imusim_names(previous: dict | None) -> frozenset[str]:
+def imusim_names(previous: dict | None, tables: Iterable[str]) -> frozenset[str]:
     """The file names imusim writes in a run folder: ``manifest.json``, ``<table>.parquet`` of
-    every registered table, and every name a previous ``batch.json`` listed for a run."""
-    from .writer import registered_tables
-
-    names = {"manifest.json", *(f"{t}.parquet" for t in registered_tables())}
+    the request's ``tables``, and every name a previous ``batch.json`` listed for a run (a
+    run's own manifest adds its list, :func:`imusim.ownership.listed_files`)."""
+    names = {"manifest.json", *(f"{t}.parquet" for t in tables)}
     listing = previous.get("run_list") if isinstance(previous, dict) else None
     for entry in listing if isinstance(listing, list) else ():
         files = entry.get("files") if isinstance(entry, dict) else None
@@ -203,6 +202,7 @@ def prepare(
     runs: int,
     force: bool,
     why_redone: Callable[[int], str | None],
+    tables: Iterable[str],
 ) -> tuple[bool, frozenset[str], int]:
     """Check that the batch may be written to ``out`` and claim it, before any run is computed.
 
@@ -220,6 +220,8 @@ def prepare(
         ``why_redone(i)`` is why the existing run folder ``i`` would be redone (damaged,
         unfinished), or None when it is complete and kept; asked only of run folders that hold
         something imusim did not write.
+    tables : iterable of str
+        The tables a run of the request writes.
 
     Returns
     -------
@@ -258,7 +260,7 @@ def prepare(
         ) from None
     try:
         _check_folder(out)  # again, now that no other batch can change it
-        redo, names = _check_runs(out, request, runs, force, why_redone)
+        redo, names = _check_runs(out, request, runs, force, why_redone, tuple(tables))
         return redo, names, held
     except BaseException:
         release(out, CLAIM_FILE, held)
@@ -266,17 +268,17 @@ def prepare(
         raise
 
 
-def _check_runs(out, request, runs, force, why_redone) -> tuple[bool, frozenset[str]]:
+def _check_runs(out, request, runs, force, why_redone, tables) -> tuple[bool, frozenset[str]]:
     bfile = out / BATCH_FILE
     if not os.path.lexists(bfile):
-        return False, imusim_names(None)
+        return False, imusim_names(None, tables)
     previous = _read_batch(bfile)
     same = (
         previous is not None
         and previous.get("format") == BATCH_FORMAT
         and previous.get("request") == request
     )
-    names = imusim_names(previous)
+    names = imusim_names(previous, tables)
     existing = run_folders(out)
     extra = [i for i in existing if i >= runs]
     if not force and not same:

@@ -199,7 +199,22 @@ def test_cli_batch_and_its_errors(serial, tmp_path):
     res = CliRunner().invoke(main, [*args, "--seed", "7", "--runs", "4", "--jobs", "2", "--out",
                                     str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert "wrote 4 runs" in res.output
+    assert res.stdout == "" and res.stderr.startswith(f"wrote 4 runs to {out} in ")
+    assert _digests(out) == _digests(serial)
+    # A rerun says what it kept and what it wrote; --json says it too.
+    (out / run_name(1) / "imu.parquet").write_bytes(b"damaged")
+    os.remove(out / run_name(3) / "manifest.json")
+    res = CliRunner().invoke(main, [*args, "--seed", "7", "--runs", "4", "--jobs", "2", "--out",
+                                    str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert res.stderr.startswith(f"kept 2 complete runs in {out} and wrote 2 in "), res.stderr
+    assert _digests(out) == _digests(serial)
+    os.remove(out / run_name(0) / "truth.parquet")
+    res = CliRunner().invoke(main, [*args, "--seed", "7", "--runs", "4", "--out", str(out),
+                                    "--json"])  # fmt: skip
+    rep = json.loads(res.stdout)
+    assert (rep["kind"], rep["runs"], rep["kept"], rep["written"]) == ("batch", 4, 3, 1)
+    assert rep["size_bytes"] == sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     assert _digests(out) == _digests(serial)
     res = CliRunner().invoke(main, [*args, "--jobs", "2", "--out", str(tmp_path / "x")])
     assert res.exit_code == 2 and "--jobs: applies to a batch only" in res.output

@@ -248,3 +248,102 @@ def test_paths_that_leave_the_allowed_ranges(tmp_path, segments, needle):
     r = run("generate", "--profile", path, "--out", tmp_path / "o")
     assert r.exit_code == 2 and needle in r.output and "segments[" in r.output
     assert not (tmp_path / "o").exists()
+
+
+HOLD = "vehicle: car\nimu_rate_hz: 100\ninitial: {lat_deg: 32.0, lon_deg: 34.8, alt_m: 10}\n" \
+       "segments:\n  - hold: {duration_s: 2}\n"  # fmt: skip
+
+
+def test_generate_summary_on_stderr_and_json_on_stdout(tmp_path):
+    """stdout stays empty; stderr tells the folder, the rows of each table (as pyarrow reads
+    them), the size and what to do next; --json is the same as one object."""
+    out = tmp_path / "car"
+    r = CliRunner().invoke(main, ["generate", "-p", CAR, "-o", str(out), "--rate", "10"])
+    assert r.exit_code == 0, r.output
+    assert r.stdout == ""
+    lines = r.stderr.splitlines()
+    assert lines[0].startswith(f"wrote {out} in ")
+    for name in ("truth", "imu", "gnss", "odometer", "baro"):
+        assert f"{name} {pq.ParquetFile(out / f'{name}.parquet').metadata.num_rows:,}" in lines[1]
+    assert lines[-1].startswith(f"next: imusim verify {out}")
+    assert f'imusim.load("{out}")' in lines[-1]
+    # --json: one object, and no summary on stderr.
+    other = tmp_path / "car2"
+    r = CliRunner().invoke(main, ["generate", "-p", CAR, "-o", str(other), "--rate", "10",
+                                  "--json"])  # fmt: skip
+    assert r.exit_code == 0 and r.stderr == "", r.output
+    rep = json.loads(r.stdout)
+    assert rep["kind"] == "dataset" and rep["path"] == str(other)
+    for name, t in rep["tables"].items():
+        assert t["rows"] == pq.ParquetFile(other / t["file"]).metadata.num_rows, name
+    assert rep["size_bytes"] == sum(p.stat().st_size for p in other.iterdir())
+    assert rep["epochs"] == rep["tables"]["imu"]["rows"]
+    assert rep["next"]["verify"] == f"imusim verify {other}"
+    # What it says to do next works.
+    assert CliRunner().invoke(main, ["verify", str(other)]).exit_code == 0
+    # --quiet: nothing at all.
+    r = CliRunner().invoke(main, ["generate", "-p", CAR, "-o", str(tmp_path / "q"), "--rate",
+                                  "10", "--quiet"])  # fmt: skip
+    assert r.exit_code == 0 and r.output == ""
+
+
+def test_generate_refuses_dash_as_the_output(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["generate", "-p", CAR, "-o", "-"])
+    assert r.exit_code == 2 and r.stderr.count("\n") == 1
+    assert "--out" in r.stderr and "standard output" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_generate_refuses_a_dataset_inside_a_dataset_or_batch(tmp_path):
+    from imusim.batch import generate_batch
+
+    ds = tmp_path / "ds"
+    assert run("generate", "--profile", CAR, "--out", ds, "--rate", 10).exit_code == 0
+    before = sorted(p.name for p in ds.iterdir())
+    batch = tmp_path / "batch"
+    generate_batch(CAR, batch, 1, jobs=1, rate_hz=10, duration_s=2.0)
+    for inner in (ds / "inner", ds / "a" / "b", batch / "x", batch / "run=00000" / "x"):
+        r = CliRunner().invoke(main, ["generate", "-p", CAR, "-o", str(inner), "--rate", "10"])
+        assert r.exit_code == 2 and r.stderr.count("\n") == 1, r.output
+        assert "is inside" in r.stderr and str(inner) in r.stderr
+        assert not inner.exists()
+    assert sorted(p.name for p in ds.iterdir()) == before
+    # A folder holding a manifest.json that is not imusim's is no dataset: writing below it is
+    # the user's business.
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "manifest.json").write_text('{"name": "my project"}')
+    r = CliRunner().invoke(main, ["generate", "-p", CAR, "-o", str(tmp_path / "mine" / "car"),
+                                  "--rate", "10", "-q"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+
+
+def test_generate_duration_may_shorten_but_not_lengthen(tmp_path):
+    path = tmp_path / "hold.yaml"
+    path.write_text(HOLD)  # lasts 2 s exactly
+    r = CliRunner().invoke(main, ["generate", "-p", str(path), "-o", str(tmp_path / "o"),
+                                  "--duration", "2.5"])  # fmt: skip
+    assert r.exit_code == 2 and r.stderr.count("\n") == 1, r.output
+    assert "--duration" in r.stderr and "lasts 2 s" in r.stderr and "2.5" in r.stderr
+    assert not (tmp_path / "o").exists()
+    for duration, rows in (("2", 201), ("1.5", 151)):
+        out = tmp_path / f"o{duration}"
+        r = CliRunner().invoke(main, ["generate", "-p", str(path), "-o", str(out), "--duration",
+                                      duration, "-q"])  # fmt: skip
+        assert r.exit_code == 0, r.output
+        assert pq.ParquetFile(out / "imu.parquet").metadata.num_rows == rows
+    # A batch is refused the same way, before anything is written.
+    r = CliRunner().invoke(main, ["generate", "-p", str(path), "-o", str(tmp_path / "b"),
+                                  "--duration", "3", "--runs", "2"])  # fmt: skip
+    assert r.exit_code == 2 and "lasts 2 s" in r.stderr
+    assert not (tmp_path / "b").exists()
+
+
+def test_a_profile_from_stdin_is_named_by_its_name_key_or_stdin(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["generate", "-p", "-", "-q"], input=HOLD)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "outputs" / "stdin" / "manifest.json").is_file()
+    r = CliRunner().invoke(main, ["generate", "-p", "-", "-q"], input="name: hold2\n" + HOLD)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "outputs" / "hold2" / "manifest.json").is_file()

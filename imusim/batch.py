@@ -367,7 +367,7 @@ def _complete(folder: Path, run) -> dict | None:
 def _why_redone(job: _BatchJob, i: int) -> str | None:
     """Why the existing run folder ``i`` would be redone, or None when it is kept."""
     folder = Path(job.out) / run_name(i)
-    if folder.is_symlink() or not folder.is_dir():
+    if not folder.is_dir():
         return "it is not a folder"
     manifest, why = _checked(folder, _plan(job, run_seed(job.seed, i)))
     return None if manifest is not None else why

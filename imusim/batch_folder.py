@@ -253,11 +253,15 @@ def prepare(
     try:
         held = claim(out, CLAIM_FILE)
     except FolderBusyError as exc:
+        # The folder is the other batch's now, even if this process made it: it stays.
         who = f"process {exc.pid}" if exc.pid is not None else "a process whose id is unknown"
         raise BatchError(
             f"another imusim batch ({who}) is writing to {out}; nothing was changed: wait for "
             "it to end, or choose another output path."
         ) from None
+    except OSError:
+        remove_created(created)  # the claim could not be written: nothing of this batch stays
+        raise
     try:
         _check_folder(out)  # again, now that no other batch can change it
         redo, names = _check_runs(out, request, runs, force, why_redone, tuple(tables))

@@ -26,7 +26,9 @@ pure function of the profile, its seed and the writer settings, written by
 :func:`imusim.writer.write_dataset` (atomic: a run folder appears only when complete), and
 ``batch.json`` holds no time or host.  A rerun of the same request keeps every run that passes
 :func:`imusim.dataset.check_dataset` and whose manifest is the one the request gives, and
-redoes the others (damaged, or never finished).
+redoes the others (damaged, or never finished), deleting only imusim's files: a run folder
+to redo that holds anything else refuses the batch before any change
+(:mod:`imusim.batch_folder`), and one process at a time writes a batch folder.
 
 One executor abstraction (:class:`Executor`) runs the tasks of a batch and of
 :mod:`imusim.montecarlo`: :class:`LocalExecutor`, a pool of forked processes that never outlive
@@ -442,7 +444,8 @@ def generate_batch(
     rate_hz, imu, duration_s, compression
         As for :func:`imusim.pipeline.generate`, the same for every run.
     force : bool
-        Redo the runs of a batch of another request in ``out``, and remove runs beyond ``runs``.
+        Redo the runs of a batch of another request in ``out``, and remove runs beyond ``runs``
+        (only what imusim wrote is ever removed).
     progress : callable, optional
         Called in the caller's process with the record of each finished run.
 
@@ -454,7 +457,11 @@ def generate_batch(
     Raises
     ------
     BatchError
-        ``out`` may not hold the batch; nothing is written.
+        ``out`` may not hold the batch (not a batch's folder, inside an imusim dataset or batch,
+        claimed by another batch being written, or a run folder to redo holds something imusim
+        did not write: :mod:`imusim.batch_folder`); nothing is changed.
+    imusim.pipeline.DurationError
+        ``duration_s`` is longer than the profile; nothing is written.
     imusim.profile.ProfileError, ValueError
         Bad profile or argument; nothing is written.
     DaskMissingError

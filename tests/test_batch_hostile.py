@@ -225,11 +225,14 @@ main(sys.argv[1:])
 """
 
 
-def test_two_batches_into_one_empty_folder(reference, tmp_path):
+@pytest.mark.parametrize("exists", [True, False], ids=["empty folder", "no folder"])
+def test_two_batches_into_one_empty_folder(reference, tmp_path, exists):
     """Both start at once; the one that claims the folder holds it until told to go on, the
     other is refused in one paragraph with the first one's pid, and the first one's batch is
     the fresh batch, byte for byte."""
     out = tmp_path / "b"
+    if exists:
+        out.mkdir()
     r, w = os.pipe()
     env = {**os.environ, "BARRIER_FD": str(r)}
     cmd = [sys.executable, "-c", _CONTENDER, *ARGS, "--runs", "2", "--jobs", "1", "--out",

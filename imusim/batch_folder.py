@@ -110,7 +110,9 @@ def _foreign(folder: Path, names: Iterable[str]) -> str | None:
         return "it is a symbolic link, which imusim never writes there"
     if not folder.is_dir():
         return "it is a file, not a folder"
-    foreign = foreign_entries(folder, {*names, *listed_files(folder / "manifest.json")})
+    foreign = foreign_entries(folder, names)
+    if foreign:  # its manifest is read only then: a batch of many runs has many manifests
+        foreign = foreign_entries(folder, {*names, *listed_files(folder / "manifest.json")})
     if not foreign:
         return None
     return f"it holds {_plain(foreign)}, which imusim did not write"

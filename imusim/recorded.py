@@ -32,6 +32,7 @@ from . import earth
 from . import quaternion as quat
 from .messages import ProfileError
 from .motion import Motion, euler_body_rate, euler_rate_derivative
+from .recorded_checks import Origin
 from .recorded_io import (
     MAX_TRAJECTORY_BYTES,
     Located,
@@ -42,7 +43,7 @@ from .recorded_io import (
     table_samples,
 )
 from .recorded_io import validate as _validate
-from .schema import Model, NonNegative, Positive, Real
+from .schema import Model, NonNegative, Positive
 from .userfiles import UserFileError, open_regular
 
 __all__ = [
@@ -59,14 +60,6 @@ __all__ = [
 _K = 5
 _ANGLES = ("roll", "pitch", "yaw")
 _QUAT = ("q_w", "q_x", "q_y", "q_z")
-
-
-class Origin(Model):
-    """Geodetic origin of a local (EuRoC) frame, taken as east-north-up there."""
-
-    lat_deg: Real = Field(description="latitude [deg]")
-    lon_deg: Real = Field(description="longitude [deg]")
-    alt_m: Real = Field(0.0, description="ellipsoidal height [m]")
 
 
 class Recorded(Model):
@@ -121,14 +114,18 @@ def _euroc(path: Path, origin: Origin | None, source):
     (:class:`imusim.export.frames.LocalFrame`, the definition the export writes with).
     Returns ``(samples, located)``.
     """
-    from .export.euroc import find_ground_truth, recorded_origin
+    from .euroc_layout import find_ground_truth, recorded_origin
     from .export.frames import LocalFrame
 
     folder, path = path, find_ground_truth(path)
     if path is None:
         _fail(source, "trajectory.file", _not_a_trajectory_folder(folder, "euroc"))
     if origin is None:
-        origin = recorded_origin(path)
+        recorded = recorded_origin(path)
+        try:
+            origin = None if recorded is None else Origin.model_validate(recorded)
+        except ValueError:
+            origin = None  # an unreadable record is no origin: asked for below
     if origin is None:
         _fail(
             source,
@@ -228,7 +225,7 @@ def _not_a_trajectory_folder(path: Path, fmt) -> str:
 def _detect_format(path: Path, source) -> str:
     """``format: auto``: a folder by its layout, a file by its suffix (a EuRoC ground truth CSV
     by its header); the formats ``_table`` reads are left to it."""
-    from .export.euroc import find_ground_truth
+    from .euroc_layout import find_ground_truth
 
     if path.is_dir():
         if (path / "oxts").is_dir() or (path / "timestamps.txt").is_file():

@@ -39,7 +39,7 @@ def read_bag(path: Path, origin, source) -> dict[str, np.ndarray]:
     ----------
     path : Path
         The bag folder (with ``metadata.yaml``).
-    origin : imusim.recorded.Origin or None
+    origin : imusim.recorded_checks.Origin or None
         The geodetic origin of ``map``; None takes the bag's ``imusim.map_origin``.
     source : str
         The profile, for the error messages.
@@ -101,7 +101,7 @@ def _bag_origin(path, source):
     """The origin the rosbag2 export recorded in metadata.yaml's custom_data."""
     import yaml
 
-    from .recorded import Origin
+    from .recorded_checks import Origin
     from .userfiles import UserFileError, read_bounded
 
     try:

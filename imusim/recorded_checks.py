@@ -14,9 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import Field
 
 from . import quaternion as quat
 from .messages import ProfileError
+from .schema import Model, Real
 from .segments import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S
 
 __all__ = ["Located", "RecordedFileError", "validate"]
@@ -35,6 +37,14 @@ PITCH_LIMIT_DEG = 85.0
 
 ANGLES = ("roll", "pitch", "yaw")
 QUAT = ("q_w", "q_x", "q_y", "q_z")
+
+
+class Origin(Model):
+    """Geodetic origin of a local (EuRoC) frame, taken as east-north-up there."""
+
+    lat_deg: Real = Field(description="latitude [deg]")
+    lon_deg: Real = Field(description="longitude [deg]")
+    alt_m: Real = Field(0.0, description="ellipsoidal height [m]")
 
 
 class RecordedFileError(ValueError):

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..euroc_layout import ORIGIN_KEY
 from .common import CsvTable, ExportError, frd_to_flu, windows, yaml_number
 
 __all__ = [
@@ -32,8 +32,6 @@ __all__ = [
     "IMU_HEADER",
     "OPTIONS",
     "check",
-    "find_ground_truth",
-    "recorded_origin",
     "write",
 ]
 
@@ -81,46 +79,8 @@ _IDENTITY_T_BS = """T_BS:
 """
 
 
-#: Where the ground truth's data.csv is found in a folder given to the importer: the ASL layout
-#: from its root, from mav0/, or the folder of the file itself.
-GROUND_TRUTH_PATHS = (
-    "mav0/state_groundtruth_estimate0/data.csv",
-    "state_groundtruth_estimate0/data.csv",
-    "data.csv",
-)
-#: The key of state_groundtruth_estimate0/sensor.yaml that records the geodetic origin of R.
-ORIGIN_KEY = "imusim_origin"
-_SENSOR_YAML_MAX_BYTES = 1 << 20
-
-
 def check(source, options: Mapping[str, Any]) -> dict[str, Any]:
     return dict(options)
-
-
-def find_ground_truth(path: Path) -> Path | None:
-    """The ground truth data.csv of a EuRoC folder (None if it has none); a file as given."""
-    path = Path(path)
-    if not path.is_dir():
-        return path
-    return next((path / c for c in GROUND_TRUTH_PATHS if (path / c).is_file()), None)
-
-
-def recorded_origin(data_csv: Path):
-    """The origin of R that imusim's export recorded beside ``data_csv`` (its sensor.yaml's
-    :data:`ORIGIN_KEY`), as an :class:`imusim.recorded.Origin`; None when there is none (a EuRoC
-    file from elsewhere, whose R has no geodetic anchor)."""
-    import yaml
-
-    from ..recorded import Origin
-    from ..userfiles import UserFileError, read_bounded
-
-    try:
-        info = yaml.safe_load(
-            read_bounded(Path(data_csv).parent / "sensor.yaml", _SENSOR_YAML_MAX_BYTES)
-        )
-        return Origin.model_validate(info[ORIGIN_KEY])
-    except (UserFileError, OSError, yaml.YAMLError, TypeError, KeyError, ValueError):
-        return None
 
 
 def imu_sensor_yaml(source) -> str:

@@ -391,3 +391,34 @@ def position_sigma_m(sigma, lat, alt):
     north and east, shape (n, 2)."""
     R_M, R_N = earth.radii(lat)
     return np.stack([sigma[:, 0] * (R_M + alt), sigma[:, 1] * (R_N + alt) * np.cos(lat)], -1)
+
+
+# -- augmented states -----------------------------------------------------------------------------
+def scale_misalignment_columns(C, increments, elements, duration_s):
+    """Columns of F for the elements of a triad's scale-factor and misalignment matrix E.
+
+    The injector outputs (I + E) r + b + ...; compensated with the estimate E_hat, the rate's
+    error is delta E r to first order (delta E = E - E_hat, the residual), which enters the
+    velocity (accelerometer, r = f^b) or attitude (gyro, r = w_ib^b) error through +T_b^n as
+    the seed's biases do.  Element (i, j) moves axis i by r_j, so its column is
+    T_b^n[:, i] r_j.  Over an interval the column is taken as its mean,
+    (1 / T) sum_k T_b^n(t_{k-1})[:, i] D_k[j] with D_k the increments, so that the interval's
+    integral of the column is exact however fast the body turns.
+
+    Parameters
+    ----------
+    C : ndarray (m, 3, 3)
+        T_b^n at the start of each IMU interval.
+    increments : ndarray (m, 3)
+        The compensated increments of the intervals (dv [m/s] or dtheta [rad]).
+    elements : sequence of (i, j)
+        The elements of E that are states.
+    duration_s : float
+        The interval's length T [s].
+
+    Returns
+    -------
+    ndarray (3, len(elements))
+    """
+    S = np.einsum("kai,kj->aij", C, increments) / duration_s
+    return np.stack([S[:, i, j] for i, j in elements], axis=-1) if elements else np.zeros((3, 0))

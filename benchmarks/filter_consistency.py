@@ -30,7 +30,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from imusim import ekf  # noqa: E402
+from imusim import filter as ekf  # noqa: E402
 from imusim import score as sc  # noqa: E402
 
 CAR = yaml.safe_load((ROOT / "imusim" / "profiles" / "car.yaml").read_text())

@@ -33,7 +33,7 @@ import yaml
 from click.testing import CliRunner
 
 import imusim
-from imusim import ekf
+from imusim import filter as ekf
 from imusim import score as sc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -263,5 +263,5 @@ def test_fixes_off_the_imu_epochs_are_refused():
     p = profile("tactical")
     p["gnss"].update(align="latency", latency_s=0.013)
     ds = imusim.simulate(p, rate_hz=RATE_HZ, duration_s=10.0)
-    with pytest.raises(ekf.FilterError, match="not an IMU epoch"):
+    with pytest.raises(ekf.FilterError, match="off the IMU epochs"):
         ekf.run_filter(ds)

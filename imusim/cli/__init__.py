@@ -6,7 +6,7 @@ existing output, a bad flag, a damaged dataset) is one paragraph on stderr and e
 never a traceback.
 """
 
-from . import allan, analyze, export, generate, score, verify  # noqa: F401 - each registers itself
+from . import allan, analyze, export, filter, generate, score, verify  # noqa: F401 - each registers itself
 from .common import main
 
 __all__ = ["main"]

@@ -1,12 +1,9 @@
-"""``imusim score``: a navigation solution against the truth; ``imusim filter``: the reference
-GNSS/INS filter (docs/score.md).  Heavy modules are imported inside the commands."""
+"""``imusim score``: a navigation solution against the truth (docs/score.md); ``imusim filter``
+is in :mod:`imusim.cli.filter`.  Heavy modules are imported inside the commands."""
 
 from __future__ import annotations
 
-import math
-import os
 import time
-from pathlib import Path
 
 import click
 
@@ -103,92 +100,3 @@ def score(dataset, solution, as_json, plot_path, keys_file, key_values):
     click.echo(sc.format_report(summary))
     if summary.get("plot"):
         click.echo(f"  plot saved to {plot_path}")
-
-
-@main.command("filter")
-@click.argument("dataset", type=click.Path())
-@click.option(
-    "--out",
-    "out",
-    required=True,
-    type=click.Path(),
-    help="Solution file to write (.parquet or .csv), in the score format.",
-)
-@click.option("--force", is_flag=True, help="Replace an existing solution file.")
-@click.option("--gnss/--no-gnss", default=None, help="Use the GNSS fixes [when present].")
-@click.option("--odometer/--no-odometer", default=None, help="Use the odometer [when present].")
-@click.option("--baro/--no-baro", default=None, help="Use the barometer [when present].")
-@click.option(
-    "--gnss-error-states/--no-gnss-error-states",
-    default=None,
-    help="Augment the receiver's Gauss-Markov errors as states [when it has them].",
-)
-@click.option(
-    "--max-step",
-    "max_step_s",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="Longest covariance propagation interval [s].",
-)
-@click.option(
-    "--seed",
-    type=int,
-    default=None,
-    help="Seed of the initial error draw [the dataset's own seed].",
-)
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def filter_(
-    dataset, out, force, gnss, odometer, baro, gnss_error_states, max_step_s, seed, as_json
-):
-    """Run the reference GNSS/INS filter (loosely coupled error-state EKF with feedback) over
-    DATASET and write its solution with sigma and covariance columns (docs/score.md)."""
-    # The filter's matrices are 20-30 wide, where BLAS threads cost more than they give (and far
-    # more on a busy machine): one thread, when numpy is not loaded yet.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    from ..dataset import DatasetError
-    from ..ekf import FilterError, FilterOptions, run_filter, write_solution
-
-    if seed is not None and seed < 0:
-        _fail(f"filter --seed: must be a non-negative integer, got {seed}")
-    if not (math.isfinite(max_step_s) and 0 < max_step_s <= 60):
-        _fail(f"filter --max-step: must be a number of seconds within (0, 60], got {max_step_s:g}")
-    path = Path(out)
-    if path.suffix.lower() not in (".parquet", ".csv"):
-        _fail(
-            f"filter --out: {out} must end in .parquet or .csv (the extension chooses the format)"
-        )
-    if path.exists() and not force:
-        _fail(f"filter --out: {out} exists; give --force to replace it")
-    started = time.perf_counter()
-    options = FilterOptions(
-        gnss=gnss,
-        odometer=odometer,
-        baro=baro,
-        gnss_error_states=gnss_error_states,
-        max_step_s=max_step_s,
-        seed=seed,
-    )
-    try:
-        solution = run_filter(dataset, options)
-        write_solution(solution, path, force=force)
-    except (FilterError, DatasetError) as exc:
-        _fail(str(exc))
-    except OSError as exc:
-        _fail(f"filter --out: cannot write {out}: {exc}")
-    report = {
-        "solution": str(path),
-        "epochs": len(solution),
-        "states": solution.attrs["states"],
-        "updates": solution.attrs["updates"],
-        "elapsed_s": round(time.perf_counter() - started, 3),
-    }
-    if as_json:
-        click.echo(_json(report))
-        return
-    updates = ", ".join(f"{k} {v}" for k, v in report["updates"].items() if v)
-    click.echo(
-        f"wrote {path}: {report['epochs']} epochs, {len(report['states'])} states, updates: "
-        f"{updates or 'none'} ({report['elapsed_s']:.2f} s)"
-    )

@@ -112,13 +112,45 @@ def run_sets(which, runs, heavy_runs):
     return sets
 
 
+GRADES = ("consumer", "automotive", "industrial", "tactical", "navigation")
+
+
+def table(runs, duration_s, processes):
+    """Every shipped profile with GNSS x every grade, as shipped: ANEES per block and its
+    bounds chi2.ppf(0.025 / 0.975, 3 N) / N."""
+    from imusim.profiles import names as shipped
+
+    names = [n for n in shipped() if "gnss" in yaml.safe_load(
+        (ROOT / "imusim" / "profiles" / f"{n}.yaml").read_text())]  # fmt: skip
+    print(f"{runs} runs of {duration_s:g} s per row, 100 Hz as shipped")
+    print("| profile | grade | position | velocity | attitude | 95% bounds | verdict |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for name in names:
+        for grade in GRADES:
+            prof = yaml.safe_load((ROOT / "imusim" / "profiles" / f"{name}.yaml").read_text())
+            prof["imu"] = {"grade": grade}
+            res = ekf.monte_carlo(prof, runs, processes=processes, duration_s=duration_s)
+            c = res["filter"].summary["consistency"]
+            print(
+                f"| {name} | {grade} | {c['pos']['anees']:.2f} | {c['v']['anees']:.2f} | "
+                f"{c['att']['anees']:.2f} | [{c['pos']['lower']:.2f}, {c['pos']['upper']:.2f}] "
+                f"| {res['filter'].summary['verdict']} |",
+                flush=True,
+            )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", dest="which", choices=("tests", "heavy", "all"), default="tests")
+    ap.add_argument(
+        "--set", dest="which", choices=("tests", "heavy", "all", "table"), default="tests"
+    )
+    ap.add_argument("--duration", type=float, default=120.0, help="run length of --set table")
     ap.add_argument("--runs", type=int, default=50, help="runs of the tests set [50]")
     ap.add_argument("--heavy-runs", type=int, default=10, help="runs of the heavy set [10]")
     ap.add_argument("--processes", type=int, default=None, help="worker processes [cores]")
     args = ap.parse_args()
+    if args.which == "table":
+        return table(args.runs, args.duration, args.processes)
     print(
         "| run set | variant | runs | block | ANEES | 95% bounds | verdict | epochs inside | "
         "outage ANEES |"

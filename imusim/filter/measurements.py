@@ -205,7 +205,7 @@ def update(P, x, H, dz, R):
     """
     PHt = P @ H.T
     S = H @ PHt
-    S[np.diag_indices_from(S)] += R
+    S.flat[:: len(R) + 1] += R
     K = np.linalg.solve(S, PHt.T).T  # S is symmetric
     x = x + K @ (dz - H @ x)
     P = P - K @ PHt.T

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import quaternion as quat
-from . import measurements as meas
+from .measurements import Points, baro, gnss, magnetometer, odometer, update
 from .mechanize import Estimate, Window, mechanize
 from .model import ATT, BA, BG, VEL, Discretized, ProcessModel, initial_covariance, state_layout
 from .output import Recorder
@@ -184,7 +184,7 @@ def _initial_estimate(first, P0, seed, s) -> Estimate:
     return est
 
 
-def _corrected(X, pt: meas.Points):
+def _corrected(X, pt: Points):
     """The navigation solution (m, 10) of the mechanized points corrected by the errors X."""
     att = quat.from_rotvec(-X[:, ATT])
     qc = quat.canonical(quat.normalize(quat.multiply(att, pt.q)))
@@ -351,16 +351,16 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
                 continue
             kk = ks[lo:hi]
             j = kk - k0
-            pt = meas.Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
+            pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
             z = vals[lo:hi]
             if name == "gnss":
-                res = meas.gnss(pt, est, z, lay, s, aug)
+                res = gnss(pt, est, z, lay, s, aug)
             elif name == "odometer":
-                res = meas.odometer(pt, _track(track, win), z, t_imu[kk], lay, s)
+                res = odometer(pt, _track(track, win), z, t_imu[kk], lay, s)
             elif name == "baro":
-                res = meas.baro(pt, est, z, lay, s)
+                res = baro(pt, est, z, lay, s)
             else:
-                res = meas.magnetometer(pt, est, z, B_n, lay, s)
+                res = magnetometer(pt, est, z, B_n, lay, s)
             counts[name] += len(kk)
             for i, k in enumerate(kk.tolist()):
                 per.setdefault(k, []).append((res[0][i], res[1][i], res[2][i]))
@@ -375,17 +375,17 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
                 H = np.concatenate([p[0] for p in parts])
                 dz = np.concatenate([p[1] for p in parts])
                 R = np.concatenate([p[2] for p in parts])
-            x, P = meas.update(P, x, H, dz, R)
+            x, P = update(P, x, H, dz, R)
         return x, P
 
     def record(win, k0, rows, X, Ps):
         j = np.asarray(rows) - k0
-        pt = meas.Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
+        pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
         age = t_imu[rows] - t_imu[k0]
         out.add(t_imu[rows], _corrected(X, pt), _bias_totals(est, X, lay, age, tau_a, tau_g),
                 Ps)  # fmt: skip
 
-    from .montecarlo import one_blas_thread
+    from .threads import one_blas_thread
 
     with one_blas_thread():
         win0 = _single(est, imu["w"][0])

@@ -3,8 +3,9 @@
 A *solution* is a table (Parquet, CSV, a DataFrame or a dict of arrays) with ``t`` [s] and any
 of a position, a velocity and an attitude, optionally with their 1-sigma or covariance; the
 column names and a few keys (a sidecar file or options) say the units and frames.  The format
-is in ``docs/score.md``; :func:`read_solution` reads it into one normalized form
-(:class:`Solution`: geodetic position, NED velocity, q_b^n, NED covariances).
+is in ``docs/score.md``; :func:`imusim.solution.read_solution` reads it into one normalized form
+(:class:`Solution`: geodetic position, NED velocity, q_b^n, NED covariances) and refuses an
+impossible one.
 
 The truth is interpolated at the solution's times (:func:`interpolate_truth`): exactly the
 stored row at an IMU epoch, and between epochs a cubic Hermite interpolant of position,
@@ -32,19 +33,19 @@ Verdict: ``overconfident`` (ANEES above the upper bound: the filter's sigma is t
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import earth
 from . import quaternion as quat
+from .covariance import first_not_positive_definite
+from .messages import num
 from .naverror import navigation_errors
+from .solution import KEYS, Solution, SolutionError, read_keys, read_solution
 
 __all__ = [
     "BLOCKS",
@@ -79,447 +80,8 @@ BLOCKS = {
     "v": ("v_n_mps", "v_e_mps", "v_d_mps"),
     "att": ("eps_n_rad", "eps_e_rad", "eps_d_rad"),
 }
-#: The keys a sidecar or the command line may give, with what they say.
-KEYS = {
-    "angle_unit": "rad or deg: lat, lon, roll, pitch, yaw and the attitude sigma/covariance",
-    "origin": "truth, or [lat_deg, lon_deg, alt_m]: the origin of local pos_* columns",
-    "quaternion": "scalar_first or scalar_last: the order of columns q0, q1, q2, q3",
-    "euler": "the rotation sequence of roll/pitch/yaw, scipy style (default ZYX, intrinsic)",
-    "attitude_frame": "frd_ned (body FRD to NED, default) or flu_enu (body FLU to ENU)",
-    "columns": "a mapping of the file's column names to the names of docs/score.md",
-}
-_SIDECAR_SUFFIXES = (".yaml", ".yml", ".json")
 #: 1, 2, 3 sigma of a normal distribution: the fraction of |e| / sigma inside.
 _NORMAL_INSIDE = {1: 0.682689492137086, 2: 0.954499736103642, 3: 0.997300203936740}
-
-
-class SolutionError(ValueError):
-    """A solution that cannot be scored; ``str(e)`` is one paragraph naming the solution (file)
-    and what is wrong, and how to give it instead."""
-
-    def __init__(self, source, reason: str):
-        self.source = str(source)
-        self.reason = reason
-        super().__init__(f"{self.source}: {reason}")
-
-    def __str__(self) -> str:
-        return f"{self.source}: {self.reason}"
-
-
-# -- reading a solution ---------------------------------------------------------------------------
-@dataclass
-class Solution:
-    """A solution in one normalized form.
-
-    Attributes
-    ----------
-    t : ndarray (n,)
-        Time [s] on the dataset's time scale.
-    lat, lon, alt : ndarray (n,) or None
-        Geodetic latitude, longitude [rad] and ellipsoidal height [m].
-    v_ned : ndarray (n, 3) or None
-        Velocity relative to the Earth, NED [m/s].
-    q : ndarray (n, 4) or None
-        Attitude q_b^n (body FRD to NED, scalar first).
-    cov : dict of str to ndarray (n, 3, 3)
-        Covariance of the blocks ``pos`` (north, east, down [m^2]), ``v`` ([m^2/s^2]) and
-        ``att`` (eps in NED [rad^2]) that the solution gives.
-    source : str
-        Where it came from (for messages).
-    """
-
-    t: np.ndarray
-    lat: np.ndarray | None = None
-    lon: np.ndarray | None = None
-    alt: np.ndarray | None = None
-    v_ned: np.ndarray | None = None
-    q: np.ndarray | None = None
-    cov: dict = field(default_factory=dict)
-    source: str = "<solution>"
-
-
-def _sidecar(path: Path) -> dict:
-    """The keys of a solution file's sidecar (same stem, .yaml/.yml/.json), or {}."""
-    for suffix in _SIDECAR_SUFFIXES:
-        side = path.with_suffix(suffix)
-        if side.is_file():
-            return read_keys(side)
-    return {}
-
-
-def read_keys(path) -> dict:
-    """Keys from a YAML or JSON file (a mapping)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SolutionError(path, f"cannot be read as a keys file: {exc}") from None
-    try:
-        if path.suffix.lower() == ".json":
-            keys = json.loads(text)
-        else:
-            import yaml
-
-            keys = yaml.safe_load(text)
-    except Exception as exc:  # yaml and json raise their own error types
-        text = " ".join(str(exc).split())[:200]
-        raise SolutionError(path, f"is not a valid keys file ({text})") from None
-    if keys is None:
-        return {}
-    if not isinstance(keys, dict):
-        raise SolutionError(path, "a keys file must hold a mapping of key: value")
-    return keys
-
-
-def _check_keys(keys: Mapping, source) -> dict:
-    unknown = [k for k in keys if k not in KEYS]
-    if unknown:
-        raise SolutionError(
-            source,
-            f"unknown key(s) {', '.join(map(repr, unknown))}; the keys are "
-            + "; ".join(f"{k} ({v})" for k, v in KEYS.items()),
-        )
-    choices = {
-        "angle_unit": ("rad", "deg"),
-        "quaternion": ("scalar_first", "scalar_last"),
-        "attitude_frame": ("frd_ned", "flu_enu"),
-    }
-    for key, allowed in choices.items():
-        if key in keys and keys[key] not in allowed:
-            raise SolutionError(
-                source,
-                f"unknown {key} {keys[key]!r}: it must be one of {', '.join(allowed)} "
-                f"({KEYS[key]})",
-            )
-    if "columns" in keys and not (
-        isinstance(keys["columns"], Mapping)
-        and all(isinstance(a, str) and isinstance(b, str) for a, b in keys["columns"].items())
-    ):
-        raise SolutionError(source, "columns must map file column names to score names (text)")
-    return dict(keys)
-
-
-def _load_table(source):
-    """A solution source as (dict of column -> array, name, sidecar keys)."""
-    if isinstance(source, (str, os.PathLike)):
-        path = Path(source)
-        if not path.is_file():
-            what = "is a folder" if path.is_dir() else "does not exist"
-            raise SolutionError(path, f"{what}; give a solution file (.parquet or .csv)")
-        suffix = path.suffix.lower()
-        try:
-            if suffix == ".parquet":
-                import pyarrow.parquet as pq
-
-                with pq.ParquetFile(path) as f:
-                    table = f.read()
-                cols = {
-                    c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names
-                }
-            elif suffix == ".csv":
-                import pandas as pd
-
-                frame = pd.read_csv(path)
-                cols = {str(c): frame[c].to_numpy() for c in frame.columns}
-            else:
-                raise SolutionError(
-                    path, f"unknown file type {suffix or '(none)'}: a solution is .parquet or .csv"
-                )
-        except SolutionError:
-            raise
-        except Exception as exc:  # pyarrow / pandas parser errors
-            text = " ".join(str(exc).split())[:200]
-            raise SolutionError(path, f"cannot be read as a {suffix[1:]} table ({text})") from None
-        return cols, str(path), _sidecar(path)
-    if hasattr(source, "columns") and hasattr(source, "to_numpy"):  # a DataFrame
-        return {str(c): source[c].to_numpy() for c in source.columns}, "<DataFrame>", {}
-    if isinstance(source, Mapping):
-        return {str(k): np.asarray(v) for k, v in source.items()}, "<mapping>", {}
-    raise SolutionError(repr(source)[:60], "a solution is a file path, a DataFrame or a mapping")
-
-
-class _Columns:
-    """Column access with the checks every column gets: numeric, finite, one per name."""
-
-    def __init__(self, cols: dict, name: str, n: int):
-        self.cols, self.name, self.n = cols, name, n
-        self.used: list[str] = []
-
-    def has(self, c) -> bool:
-        return c in self.cols
-
-    def get(self, c) -> np.ndarray:
-        raw = self.cols[c]
-        try:
-            x = np.asarray(raw, dtype=float)
-        except (TypeError, ValueError):
-            raise SolutionError(self.name, f"column {c} is not numeric") from None
-        bad = ~np.isfinite(x)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise SolutionError(
-                self.name, f"column {c} holds {raw[k]!r} at row {k}; every value must be finite"
-            )
-        self.used.append(c)
-        return x
-
-
-def _angle(cols: _Columns, name: str, unit: str):
-    """An angle column in rad: ``name`` in the angle unit, or ``name_deg`` / ``name_rad``."""
-    found = [c for c in (name, f"{name}_deg", f"{name}_rad") if cols.has(c)]
-    if len(found) > 1:
-        raise SolutionError(cols.name, f"columns {' and '.join(found)} say the same; give one")
-    if not found:
-        return None
-    c = found[0]
-    deg = c.endswith("_deg") or (c == name and unit == "deg")
-    x = cols.get(c)
-    return np.radians(x) if deg else x
-
-
-_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
-_AXIS = {"n": (0, 1.0), "e": (1, 1.0), "d": (2, 1.0), "u": (2, -1.0)}
-
-
-def _vector(cols: _Columns, prefix: str, what: str):
-    """A NED vector from ``prefix_n, _e, _d`` or ``prefix_e, _n, _u`` (ENU) columns."""
-    have = {a: f"{prefix}_{a}" for a in "nedu" if cols.has(f"{prefix}_{a}")}
-    if not have:
-        return None
-    if set(have) not in ({"n", "e", "d"}, {"n", "e", "u"}):
-        raise SolutionError(
-            cols.name,
-            f"unknown frame for the {what}: columns {', '.join(have.values())}; give "
-            f"{prefix}_n, {prefix}_e, {prefix}_d (NED) or {prefix}_e, {prefix}_n, {prefix}_u (ENU)",
-        )
-    out = np.empty((cols.n, 3))
-    for a, c in have.items():
-        i, sign = _AXIS[a]
-        out[:, i] = sign * cols.get(c)
-    return out
-
-
-def _covariance(cols: _Columns, block: str, scale: float):
-    """The NED covariance (n, 3, 3) of a block from sigma_<block>_<axis> and
-    cov_<block>_<ab> columns (axes n, e, d or u), or None."""
-    sig = {a: f"sigma_{block}_{a}" for a in "nedu" if cols.has(f"sigma_{block}_{a}")}
-    pat = re.compile(rf"^cov_{block}_([nedu])([nedu])$")
-    cov = {m.groups(): c for c in cols.cols if (m := pat.match(c))}
-    if not sig and not cov:
-        return None
-    axes = set(sig) | {a for pair in cov for a in pair}
-    if not axes <= {"n", "e", "d"} and not axes <= {"n", "e", "u"}:
-        raise SolutionError(
-            cols.name, f"unknown frame for the {block} covariance: axes {', '.join(sorted(axes))}"
-        )
-    P = np.zeros((cols.n, 3, 3))
-    have_var = set()
-    for a, c in sig.items():
-        i, _ = _AXIS[a]
-        s = cols.get(c) * scale
-        if np.any(s < 0):
-            raise SolutionError(cols.name, f"column {c} holds a negative sigma")
-        P[:, i, i] = s**2
-        have_var.add(i)
-    for (a, b), c in cov.items():
-        (i, si), (j, sj) = _AXIS[a], _AXIS[b]
-        if i == j and i in have_var:
-            raise SolutionError(cols.name, f"columns {c} and {sig.get(a)} both give a variance")
-        x = cols.get(c) * scale**2 * si * sj
-        P[:, i, j] = P[:, j, i] = x
-        if i == j:
-            have_var.add(i)
-    if len(have_var) < 3:
-        raise SolutionError(
-            cols.name,
-            f"the {block} covariance needs a sigma (or variance) on all three axes; got "
-            f"{', '.join(sorted(set(sig.values()) | set(cov.values())))}",
-        )
-    return P
-
-
-def _attitude(cols: _Columns, keys: dict):
-    """q_b^n (body FRD to NED) from quaternion or Euler columns, or None."""
-    named = [c for c in ("q_w", "q_x", "q_y", "q_z") if cols.has(c)]
-    numbered = [c for c in ("q0", "q1", "q2", "q3") if cols.has(c)]
-    euler = [
-        c for c in ("roll", "pitch", "yaw") if any(cols.has(x) for x in (c, f"{c}_deg", f"{c}_rad"))
-    ]
-    unit = keys.get("angle_unit", "rad")
-    q = None
-    if named or numbered:
-        if named and numbered:
-            raise SolutionError(cols.name, "give the quaternion once: q_w..q_z or q0..q3")
-        if len(named or numbered) < 4:
-            raise SolutionError(
-                cols.name, f"a quaternion needs four columns; got {', '.join(named or numbered)}"
-            )
-        if named:
-            q = np.stack([cols.get(c) for c in ("q_w", "q_x", "q_y", "q_z")], -1)
-        else:
-            order = keys.get("quaternion")
-            if order is None:
-                raise SolutionError(
-                    cols.name,
-                    "columns q0..q3 do not say where the scalar is: give the key quaternion: "
-                    "scalar_first or scalar_last (or name them q_w, q_x, q_y, q_z)",
-                )
-            q = np.stack([cols.get(c) for c in numbered], -1)
-            if order == "scalar_last":
-                q = q[:, [3, 0, 1, 2]]
-        norm = np.linalg.norm(q, axis=-1)
-        if np.any(np.abs(norm - 1.0) > 1e-6):
-            k = int(np.argmax(np.abs(norm - 1.0)))
-            raise SolutionError(
-                cols.name,
-                f"the quaternion at row {k} has norm {norm[k]:.9g}; it must be a unit one",
-            )
-        C = quat.to_dcm(q / norm[:, None])
-    elif euler:
-        if len(euler) < 3:
-            raise SolutionError(
-                cols.name, f"Euler angles need roll, pitch and yaw; got {', '.join(euler)}"
-            )
-        seq = keys.get("euler", "ZYX")
-        if not (
-            isinstance(seq, str)
-            and len(seq) == 3
-            and sorted(seq.lower()) == ["x", "y", "z"]
-            and (seq.isupper() or seq.islower())
-        ):
-            raise SolutionError(
-                cols.name,
-                f"unknown euler sequence {seq!r}: give three axes naming x, y and z once each, "
-                "upper case for intrinsic rotations (ZYX: yaw, then pitch, then roll) or lower "
-                "case for extrinsic ones (the angle about x is roll, about y pitch, about z yaw)",
-            )
-        from scipy.spatial.transform import Rotation
-
-        angle = {
-            "x": _angle(cols, "roll", unit),
-            "y": _angle(cols, "pitch", unit),
-            "z": _angle(cols, "yaw", unit),
-        }
-        C = Rotation.from_euler(seq, np.stack([angle[a] for a in seq.lower()], -1)).as_matrix()
-    else:
-        return None
-    if keys.get("attitude_frame", "frd_ned") == "flu_enu":
-        C = _ENU_TO_NED @ C @ _FLU_TO_FRD
-    return quat.from_dcm(C)
-
-
-def read_solution(source, keys: Mapping | None = None, *, truth=None) -> Solution:
-    """Read a solution into its normalized form (see docs/score.md for the format).
-
-    Parameters
-    ----------
-    source : path, DataFrame or mapping
-        A ``.parquet`` or ``.csv`` file (its sidecar, the same stem with .yaml/.yml/.json, is
-        read for keys), or a table in memory.
-    keys : mapping, optional
-        Keys of :data:`KEYS`; they override the sidecar's.
-    truth : mapping, optional
-        The truth table, for ``origin: truth`` (its first row is the origin).
-
-    Raises
-    ------
-    SolutionError
-        A solution that cannot be read or does not say its units and frames, naming the file
-        and the column or key.
-    """
-    cols, name, side = _load_table(source)
-    keys = _check_keys({**side, **(keys or {})}, name)
-    for old, new in keys.get("columns", {}).items():
-        if old not in cols:
-            raise SolutionError(name, f"keys.columns renames {old!r}, which is not a column")
-        if new in cols and new != old:
-            raise SolutionError(name, f"keys.columns renames {old!r} to {new!r}, a column it has")
-        cols[new] = cols.pop(old)
-    if "t" not in cols:
-        raise SolutionError(
-            name,
-            "has no column t: a solution needs the time t [s] of each row on the dataset's time "
-            "scale (seconds since the start of the run), and position, velocity or attitude "
-            "columns (docs/score.md)",
-        )
-    n = len(cols["t"])
-    c = _Columns(cols, name, n)
-    t = c.get("t")
-    if n == 0:
-        raise SolutionError(name, "has no rows")
-    steps = np.diff(t)
-    if np.any(steps <= 0):
-        k = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise SolutionError(
-            name,
-            f"t is not strictly increasing at row {k} (t = {t[k]!r} s after {t[k - 1]!r} s); "
-            "sort the solution by time and give each epoch once",
-        )
-    unit = keys.get("angle_unit", "rad")
-    sol = Solution(t=t, source=name)
-    # Position: geodetic, or local NED/ENU about an origin.
-    lat, lon = _angle(c, "lat", unit), _angle(c, "lon", unit)
-    local = _vector(c, "pos", "position")
-    if (lat is None) != (lon is None):
-        raise SolutionError(name, "give latitude and longitude together (lat and lon)")
-    if lat is not None and local is not None:
-        raise SolutionError(name, "give the position once: lat/lon/alt or local pos_* columns")
-    if lat is not None:
-        if not c.has("alt"):
-            raise SolutionError(name, "lat and lon are given without alt (ellipsoidal height [m])")
-        sol.lat, sol.lon, sol.alt = lat, quat.wrap_pi(lon), c.get("alt")
-    elif local is not None:
-        sol.lat, sol.lon, sol.alt = _from_local(local, keys.get("origin"), truth, name)
-    sol.v_ned = _vector(c, "v", "velocity")
-    sol.q = _attitude(c, keys)
-    if sol.lat is None and sol.v_ned is None and sol.q is None:
-        raise SolutionError(
-            name,
-            "has no position, velocity or attitude columns (lat/lon/alt, pos_n/e/d, v_n/e/d, "
-            "q_w..q_z, roll/pitch/yaw, ...: docs/score.md)",
-        )
-    att_scale = math.pi / 180.0 if unit == "deg" else 1.0
-    for block, present, scale in (
-        ("pos", sol.lat is not None, 1.0),
-        ("v", sol.v_ned is not None, 1.0),
-        ("att", sol.q is not None, att_scale),
-    ):
-        P = _covariance(c, block, scale)
-        if P is None:
-            continue
-        if not present:
-            raise SolutionError(name, f"gives a {block} covariance without the {block} itself")
-        sol.cov[block] = P  # the axis letters said NED or ENU; P is NED (u = -d) either way
-    return sol
-
-
-def _from_local(p_ned, origin, truth, name):
-    """Geodetic position of local NED offsets from an origin (exact, through ECEF)."""
-    if origin is None:
-        raise SolutionError(
-            name,
-            "local position columns (pos_*) need an origin: give the key origin: truth (the "
-            "truth's first position) or origin: [lat_deg, lon_deg, alt_m]",
-        )
-    if isinstance(origin, str) and origin == "truth":
-        if truth is None:
-            raise SolutionError(name, "origin: truth needs the dataset's truth")
-        lat0, lon0, alt0 = (float(np.asarray(truth[k])[0]) for k in ("lat", "lon", "alt"))
-    elif isinstance(origin, Mapping) and set(origin) == {"lat_deg", "lon_deg", "alt_m"}:
-        lat0, lon0 = math.radians(origin["lat_deg"]), math.radians(origin["lon_deg"])
-        alt0 = float(origin["alt_m"])
-    elif isinstance(origin, (list, tuple)) and len(origin) == 3:
-        lat0, lon0, alt0 = math.radians(origin[0]), math.radians(origin[1]), float(origin[2])
-    else:
-        raise SolutionError(
-            name, f"unknown origin {origin!r}: give truth or [lat_deg, lon_deg, alt_m]"
-        )
-    r0 = earth.geodetic_to_ecef(lat0, lon0, alt0)
-    C_ne = earth.dcm_ecef_to_ned(lat0, lon0).T
-    r = r0 + p_ned @ C_ne.T
-    lat, lon, alt = earth.ecef_to_geodetic(r)
-    return lat, lon, alt
 
 
 # -- the truth at the solution's times ------------------------------------------------------------
@@ -559,8 +121,9 @@ def interpolate_truth(truth, t, gravity_constant=None, source="<solution>") -> d
         k = int(np.flatnonzero(outside)[0])
         raise SolutionError(
             source,
-            f"t = {t[k]!r} s (row {k}) lies outside the truth, which spans [{tt[0]!r}, {tt[-1]!r}] "
-            "s; score only the part of the solution within the dataset",
+            f"t = {num(float(t[k]))} s (row {k + 1}) lies outside the truth, which spans "
+            f"[{num(float(tt[0]))}, {num(float(tt[-1]))}] s; score only the part of the solution "
+            "within the dataset",
         )
     k = np.clip(np.searchsorted(tt, t, side="right") - 1, 0, max(len(tt) - 2, 0))
     col = {c: np.asarray(truth[c], dtype=float) for c in _TRUTH_NAV}
@@ -616,6 +179,9 @@ def solution_errors(truth_rows: Mapping, sol: Solution) -> dict:
     e = navigation_errors(
         truth_rows, lat=sol.lat, lon=sol.lon, alt=sol.alt, v_ned=sol.v_ned, q=sol.q
     )
+    if sol.heading is not None:  # a heading alone
+        q_true = np.stack([truth_rows[c] for c in ("q_w", "q_x", "q_y", "q_z")], -1)
+        e["heading_rad"] = quat.wrap_pi(sol.heading - quat.to_euler(q_true)[0])
     if sol.q is not None:
         q_true = np.stack([truth_rows[c] for c in ("q_w", "q_x", "q_y", "q_z")], -1)
         _, pitch_s, roll_s = quat.to_euler(sol.q)
@@ -783,7 +349,9 @@ def score(dataset, solution, keys: Mapping | None = None) -> Score:
     dataset : Dataset or path
         The dataset (:func:`imusim.load`, :func:`imusim.simulate`) or its folder (checked).
     solution : path, DataFrame, mapping or Solution
-        The solution (docs/score.md).
+        The solution (docs/score.md), checked as it is read (:mod:`imusim.solution`); a
+        :class:`Solution` built by hand is taken as it is but for its covariances, which must
+        be positive definite.
     keys : mapping, optional
         Units and frames (:data:`KEYS`), over the solution's sidecar.
 
@@ -800,7 +368,16 @@ def score(dataset, solution, keys: Mapping | None = None) -> Score:
     """
     ds, name = _as_dataset(dataset)
     truth = ds.truth
-    sol = solution if isinstance(solution, Solution) else read_solution(solution, keys, truth=truth)
+    if isinstance(solution, Solution):
+        sol = solution
+        for block, P in sol.cov.items():  # built by hand: at least no singular covariance
+            if (bad := first_not_positive_definite(P)) is not None:
+                k = bad[0]
+                raise SolutionError(
+                    sol.source, f"the {block} covariance at row {k + 1} is not positive definite"
+                )
+    else:
+        sol = read_solution(solution, keys, truth=truth)
     g_const = ds.manifest.get("profile", {}).get("constant_gravity_mps2")
     rows = interpolate_truth(truth, sol.t, g_const, sol.source)
     e = solution_errors(rows, sol)

@@ -360,7 +360,7 @@ BAD = {
     "non-monotonic t": (
         lambda s: s.iloc[[0, 2, 1, *range(3, len(s))]].reset_index(drop=True),
         {},
-        "not strictly increasing at row 2",
+        "not strictly increasing at row 3",  # rows counted from 1
     ),
     "time after the truth": (lambda s: s.assign(t=s["t"] + 1.0), {}, "outside the truth"),
     "time before the truth": (lambda s: s.assign(t=s["t"] - 0.5), {}, "outside the truth"),
@@ -378,7 +378,7 @@ BAD = {
         "quaternion: scalar_first or scalar_last",
     ),
     "unknown key": (lambda s: s, {"angle_units": "deg"}, "unknown key(s) 'angle_units'"),
-    "a NaN": (lambda s: s.assign(alt=np.where(s.index == 4, np.nan, s["alt"])), {}, "row 4"),
+    "a NaN": (lambda s: s.assign(alt=np.where(s.index == 4, np.nan, s["alt"])), {}, "row 5"),
     "local position without origin": (
         lambda s: s.drop(columns=["lat", "lon", "alt"]).assign(pos_n=0.0, pos_e=0.0, pos_d=0.0),
         {},

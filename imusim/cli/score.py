@@ -21,7 +21,7 @@ def _parse_keys(keys_file, key_values) -> dict:
 
     keys = {}
     if keys_file is not None:
-        keys.update(read_keys(keys_file))
+        keys.update(read_keys(keys_file, "the --keys file"))
     for item in key_values:
         name, sep, value = item.partition("=")
         if not sep or not name:

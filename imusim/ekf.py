@@ -764,7 +764,7 @@ def _initial_estimate(first, P0, seed) -> _Estimate:
     )
 
 
-def run_filter(dataset, options: FilterOptions | None = None):
+def run_filter(dataset, options: FilterOptions | None = None, *, progress=None):
     """Run the reference GNSS/INS filter over a dataset.
 
     Parameters
@@ -772,6 +772,9 @@ def run_filter(dataset, options: FilterOptions | None = None):
     dataset : Dataset or path
         A dataset (:func:`imusim.load`, :func:`imusim.simulate`) or its folder.
     options : FilterOptions, optional
+    progress : callable, optional
+        ``progress(done, total)`` after each filter epoch, in IMU epochs (the command line's
+        bar).
 
     Returns
     -------
@@ -875,6 +878,8 @@ def run_filter(dataset, options: FilterOptions | None = None):
             _move_on(est, win, dt, model, s)
             measure_and_update(int(k1), win, hist, win.w_b[-1])
             hist = win
+            if progress is not None:
+                progress(int(k1) + 1, len(t_imu))
 
     frame = pd.DataFrame(out.columns())
     frame.attrs.update(

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from .common import _check_plot_path, _fail, _json, main
+from .common import _check_plot_path, _fail, _json, main, progress
 
 
 def _parse_keys(keys_file, key_values) -> dict:
@@ -138,8 +138,9 @@ def score(dataset, solution, as_json, plot_path, keys_file, key_values):
     help="Seed of the initial error draw [the dataset's own seed].",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def filter_(
-    dataset, out, force, gnss, odometer, baro, gnss_error_states, max_step_s, seed, as_json
+    dataset, out, force, gnss, odometer, baro, gnss_error_states, max_step_s, seed, as_json, quiet
 ):
     """Run the reference GNSS/INS filter (loosely coupled error-state EKF with feedback) over
     DATASET and write its solution with sigma and covariance columns (docs/score.md)."""
@@ -170,8 +171,23 @@ def filter_(
         max_step_s=max_step_s,
         seed=seed,
     )
+    bar, shown = None, 0
+
+    def report(done, total):
+        """The bar on stderr (a terminal only, not with --json or --quiet), made at the first
+        filter epoch, when the total is known."""
+        nonlocal bar, shown
+        if bar is None:
+            bar = progress(total, "filter", unit=" epochs", quiet=as_json or quiet)
+        bar(done - shown)
+        shown = done
+
     try:
-        solution = run_filter(dataset, options)
+        try:
+            solution = run_filter(dataset, options, progress=report)
+        finally:  # cleared before any message
+            if bar is not None:
+                bar.close()
         write_solution(solution, path, force=force)
     except (FilterError, DatasetError) as exc:
         _fail(str(exc))

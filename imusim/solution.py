@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 import re
 from collections.abc import Mapping
@@ -130,8 +131,10 @@ def _e(x: float) -> str:
 
 def _show(value) -> str:
     """A value in a message: a plain number (never ``np.float64(...)``), or text quoted."""
-    if isinstance(value, (str, bytes)):
-        return repr(value)
+    if isinstance(value, str):
+        return repr(str(value))  # np.str_ too, shown as the text it is
+    if isinstance(value, bytes):
+        return repr(bytes(value))
     try:
         return num(float(value))
     except (TypeError, ValueError):
@@ -606,7 +609,7 @@ def _origin(origin, truth, name):
     fields = ("lat_deg", "lon_deg", "alt_m")
     if isinstance(origin, Mapping) and set(origin) == set(fields):
         values = [origin[f] for f in fields]
-    elif isinstance(origin, (list, tuple)) and len(origin) == 3:
+    elif isinstance(origin, (list, tuple, np.ndarray)) and len(origin) == 3:
         values = list(origin)
     else:
         raise SolutionError(
@@ -614,7 +617,7 @@ def _origin(origin, truth, name):
         )
     limits = (90.0, math.degrees(_MAX_LON_RAD), _MAX_ALT_M)
     for f, v, lim in zip(fields, values, limits, strict=True):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= lim:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not abs(v) <= lim:
             raise SolutionError(
                 name,
                 f"origin {f} is {_show(v)}; it must be a number within [-{num(lim)}, {num(lim)}] "

@@ -97,6 +97,42 @@ def test_a_heading_bias_is_reported_exactly_and_wrapped():
     assert np.max(np.abs(res.errors["heading_rad"] + bias)) < 1e-12
 
 
+def test_a_heading_alone_with_its_sidecar(tmp_path):
+    """A heading-only CSV in degrees, its units and names in a sidecar (docs/score.md's example):
+    the heading error is the bias, wrapped; an ENU yaw (from east, counter-clockwise) gives the
+    same; no attitude error or consistency is made up from it."""
+    ds = car()
+    yaw = np.arctan2(  # the heading of body x from T_b^n, independently of quat.to_euler
+        *(lambda C: (C[:, 1, 0], C[:, 0, 0]))(quat.to_dcm(ds.truth[QCOLS].to_numpy()))
+    )
+    bias = math.radians(-179.0)
+    frame = pd.DataFrame(
+        {
+            "time": ds.truth["t"],
+            "latitude": np.degrees(ds.truth["lat"]),
+            "longitude": np.degrees(ds.truth["lon"]),
+            "height": ds.truth["alt"],
+            "heading": np.degrees(yaw + bias),  # not wrapped: up to -359 deg
+        }
+    )
+    frame.to_csv(tmp_path / "nav.csv", index=False, float_format="%.17g")
+    (tmp_path / "nav.yaml").write_text(
+        "angle_unit: deg\n"
+        "columns: {time: t, latitude: lat, longitude: lon, height: alt, heading: yaw}\n"
+    )
+    res = sc.score(ds, tmp_path / "nav.csv")
+    assert np.max(np.abs(res.errors["heading_rad"] - bias)) < 1e-12
+    assert {"eps_d_rad", "roll_rad", "pitch_rad"}.isdisjoint(res.errors)
+    assert res.summary["consistency"] == {} and res.summary["verdict"] is None
+    assert np.max(np.abs(res.errors["north_m"])) < 1e-6
+    enu = frame.assign(heading=90.0 - frame["heading"])
+    res = sc.score(ds, enu, {**sc.read_keys(tmp_path / "nav.yaml"), "attitude_frame": "flu_enu"})
+    assert np.max(np.abs(res.errors["heading_rad"] - bias)) < 1e-12
+    # A yaw and a roll without the pitch is neither a heading nor an attitude.
+    with pytest.raises(sc.SolutionError, match="need roll, pitch and yaw"):
+        sc.score(ds, frame.assign(roll=0.0), sc.read_keys(tmp_path / "nav.yaml"))
+
+
 # -- the truth between epochs --------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("rate_hz", "bounds"),

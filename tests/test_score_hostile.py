@@ -338,3 +338,23 @@ def test_a_keys_file_over_its_bound_is_refused(folder, tmp_path):
     keys.write_text("angle_unit: rad\n" + "#" * (1024**2) + "\n")
     res = CliRunner().invoke(cli(), ["score", str(folder), str(good), "--keys", str(keys)])
     assert res.exit_code == 2 and "larger than the 1,048,576 bytes" in res.output, res.output
+
+
+def test_a_batch_refuses_an_impossible_run_naming_its_file(tmp_path):
+    """The runs of a batch go through the same reader: one run's zero sigma (and a FIFO in place
+    of another run's file) is one paragraph naming that file."""
+    batch, sols = tmp_path / "batch", tmp_path / "solutions"
+    sols.mkdir()
+    for r in range(3):
+        car().to_parquet(batch / f"run={r:05d}")
+        valid_solution().to_csv(sols / f"run={r:05d}.csv", index=False)
+    bad = sols / "run=00001.csv"
+    _set("sigma_v_n", 0.0, 2)(valid_solution()).to_csv(bad, index=False)
+    res = CliRunner().invoke(cli(), ["score", str(batch), str(sols)])
+    assert res.exit_code == 2 and res.output.count("\n") == 1, res.output
+    assert res.output.startswith(f"error: {bad}: column sigma_v_n holds 0 at row 3"), res.output
+    if hasattr(os, "mkfifo"):
+        bad.unlink()
+        os.mkfifo(bad)
+        res = _run(["score", str(batch), str(sols)], tmp_path)
+        assert res.returncode == 2 and "no solution for run(s) 1" in res.stderr, res.stderr

@@ -10,8 +10,9 @@ conventions), heights and local positions within +-1e7 m, velocities within +-1e
 angles within +-1e4 rad, a sigma within [1e-15, 1e10] and a variance within [1e-30, 1e20] in
 the column's unit (inside them every NEES is a finite number), a covariance symmetric and
 positive definite (:mod:`imusim.covariance`).  A refusal names the column and its first bad row,
-counted from 1 (a CSV's first data row after the header is row 1).  Files are read through
-:mod:`imusim.userfiles`: regular files only, never blocking, bounded.
+counted from 1 (a CSV's first data row after the header is row 1; the checked column access is
+:mod:`imusim.solution_columns`).  Files are read through :mod:`imusim.userfiles`: regular files
+only, never blocking, bounded.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from . import earth
 from . import quaternion as quat
 from .covariance import PIVOT_FRACTION, first_not_positive_definite
 from .messages import num
+from .solution_columns import Columns, SolutionError, bound, row, show
 from .userfiles import UserFileError, open_regular, read_bounded
 
 __all__ = [
@@ -43,8 +45,8 @@ __all__ = [
     "read_solution",
 ]
 
-#: The largest solution file read [bytes]: a day at 100 Hz with full covariance is about 2 GiB
-#: of CSV.
+#: The largest solution file read [bytes]: the reference filter's 41 columns are 890 bytes a row
+#: in CSV, so a day at 10 Hz is 0.72 GiB, and 4 GiB holds about 5.5 days of it.
 MAX_SOLUTION_BYTES = 4 * 1024**3
 #: The largest keys file (sidecar or --keys) read [bytes]: a few lines of YAML or JSON.
 MAX_KEYS_BYTES = 1024**2
@@ -69,19 +71,6 @@ _VARIANCE_RANGE = (1e-30, 1e20)
 #: Relative tolerance of a covariance's symmetry (cov_pos_ne against cov_pos_en), of sigma_a
 #: sigma_b: far above rounding, even of float32 files.
 _SYMMETRY_RTOL = 1e-6
-
-
-class SolutionError(ValueError):
-    """A solution that cannot be scored; ``str(e)`` is one paragraph naming the solution (file)
-    and what is wrong, and how to give it instead."""
-
-    def __init__(self, source, reason: str):
-        self.source = str(source)
-        self.reason = reason
-        super().__init__(f"{self.source}: {reason}")
-
-    def __str__(self) -> str:
-        return f"{self.source}: {self.reason}"
 
 
 @dataclass
@@ -117,28 +106,6 @@ class Solution:
     heading: np.ndarray | None = None
     cov: dict = field(default_factory=dict)
     source: str = "<solution>"
-
-
-def _row(k) -> str:
-    """A 0-based index as the user counts rows: from 1 (a CSV's header not counted)."""
-    return f"row {int(k) + 1}"
-
-
-def _e(x: float) -> str:
-    """A bound as it is written: 1e10, 1e-15."""
-    return f"{x:.0e}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
-
-
-def _show(value) -> str:
-    """A value in a message: a plain number (never ``np.float64(...)``), or text quoted."""
-    if isinstance(value, str):
-        return repr(str(value))  # np.str_ too, shown as the text it is
-    if isinstance(value, bytes):
-        return repr(bytes(value))
-    try:
-        return num(float(value))
-    except (TypeError, ValueError):
-        return repr(value)[:40]
 
 
 # -- keys -----------------------------------------------------------------------------------------
@@ -246,60 +213,7 @@ def _load_table(source):
     raise SolutionError(repr(source)[:60], "a solution is a file path, a DataFrame or a mapping")
 
 
-def _first_non_number(raw) -> int | None:
-    """The index of the first value of a column that is not a number, or None."""
-    import pandas as pd
-
-    try:
-        series = pd.Series(np.asarray(raw, dtype=object))
-        coerced = pd.to_numeric(series, errors="coerce")
-    except (TypeError, ValueError):
-        return None
-    bad = np.flatnonzero((coerced.isna() & series.notna()).to_numpy())
-    return int(bad[0]) if bad.size else None
-
-
-class _Columns:
-    """Column access with the checks every column gets: numeric, finite, within its range."""
-
-    def __init__(self, cols: dict, name: str, n: int):
-        self.cols, self.name, self.n = cols, name, n
-
-    def has(self, c) -> bool:
-        return c in self.cols
-
-    def get(self, c, low=-math.inf, high=math.inf, what="") -> np.ndarray:
-        """Column ``c`` as floats, every value finite and within [low, high] (``what`` says the
-        allowed range in words)."""
-        raw = self.cols[c]
-        try:
-            x = np.asarray(raw, dtype=float).reshape(-1)
-            if x.shape != (self.n,):
-                raise ValueError
-        except (TypeError, ValueError):
-            k = _first_non_number(raw)
-            at = f" ({_show(raw[k])} at {_row(k)})" if k is not None else ""
-            raise SolutionError(
-                self.name, f"column {c} is not numeric{at}; every value must be a number"
-            ) from None
-        bad = ~np.isfinite(x)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise SolutionError(
-                self.name,
-                f"column {c} holds {_show(raw[k])} at {_row(k)}; every value must be finite",
-            )
-        out = (x < low) | (x > high)
-        if out.any():
-            k = int(np.flatnonzero(out)[0])
-            raise SolutionError(
-                self.name,
-                f"column {c} holds {_show(x[k])} at {_row(k)}, outside {what or 'its range'}",
-            )
-        return x
-
-
-def _angle(cols: _Columns, name: str, unit: str, limit_rad: float):
+def _angle(cols: Columns, name: str, unit: str, limit_rad: float):
     """An angle column in rad (``name`` in the angle unit, or ``name_deg`` / ``name_rad``),
     each value within +-limit_rad."""
     found = [c for c in (name, f"{name}_deg", f"{name}_rad") if cols.has(c)]
@@ -310,7 +224,7 @@ def _angle(cols: _Columns, name: str, unit: str, limit_rad: float):
     c = found[0]
     deg = c.endswith("_deg") or (c == name and unit == "deg")
     lim = math.degrees(limit_rad) if deg else limit_rad
-    words = _ANGLE_WORDS.get((limit_rad, deg)) or f"+-{_e(lim)} {'deg' if deg else 'rad'}"
+    words = _ANGLE_WORDS.get((limit_rad, deg)) or f"+-{bound(lim)} {'deg' if deg else 'rad'}"
     x = cols.get(c, -lim, lim, f"the {name} range {words}")
     return np.radians(x) if deg else x
 
@@ -326,7 +240,7 @@ _FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
 _AXIS = {"n": (0, 1.0), "e": (1, 1.0), "d": (2, 1.0), "u": (2, -1.0)}
 
 
-def _vector(cols: _Columns, prefix: str, what: str, limit: float, unit: str):
+def _vector(cols: Columns, prefix: str, what: str, limit: float, unit: str):
     """A NED vector from ``prefix_n, _e, _d`` or ``prefix_e, _n, _u`` (ENU) columns, each
     component within +-limit."""
     have = {a: f"{prefix}_{a}" for a in "nedu" if cols.has(f"{prefix}_{a}")}
@@ -341,14 +255,14 @@ def _vector(cols: _Columns, prefix: str, what: str, limit: float, unit: str):
     out = np.empty((cols.n, 3))
     for a, c in have.items():
         i, sign = _AXIS[a]
-        out[:, i] = sign * cols.get(c, -limit, limit, f"+-{_e(limit)} {unit}")
+        out[:, i] = sign * cols.get(c, -limit, limit, f"+-{bound(limit)} {unit}")
     return out
 
 
 _UNITS = {"pos": ("m", "m^2"), "v": ("m/s", "m^2/s^2"), "att": ("rad", "rad^2")}
 
 
-def _covariance(cols: _Columns, block: str, unit: str, scale: float):
+def _covariance(cols: Columns, block: str, unit: str, scale: float):
     """The NED covariance (n, 3, 3) of a block from sigma_<block>_<axis> and cov_<block>_<ab>
     columns (axes n, e, d or u), checked positive definite, or None.  ``unit`` is the columns'
     angle unit for the attitude block and ``scale`` converts it to rad."""
@@ -372,7 +286,7 @@ def _covariance(cols: _Columns, block: str, unit: str, scale: float):
             c,
             s_lo,
             s_hi,
-            f"[{_e(s_lo)}, {_e(s_hi)}] {u1}: a sigma must be positive (a zero sigma is a "
+            f"[{bound(s_lo)}, {bound(s_hi)}] {u1}: a sigma must be positive (a zero sigma is a "
             "singular covariance)",
         )
         P[:, i, i] = (s * scale) ** 2
@@ -384,11 +298,11 @@ def _covariance(cols: _Columns, block: str, unit: str, scale: float):
                 raise SolutionError(
                     cols.name, f"columns {c} and {given[i, i]} both give a variance"
                 )
-            words = f"[{_e(v_lo)}, {_e(v_hi)}] {u2}: a variance must be positive"
+            words = f"[{bound(v_lo)}, {bound(v_hi)}] {u2}: a variance must be positive"
             P[:, i, i] = cols.get(c, v_lo, v_hi, words) * scale**2
             given[i, i] = c
             continue
-        x = cols.get(c, -v_hi, v_hi, f"+-{_e(v_hi)} {u2}") * scale**2 * si * sj
+        x = cols.get(c, -v_hi, v_hi, f"+-{bound(v_hi)} {u2}") * scale**2 * si * sj
         if (j, i) in given:  # cov_ne and cov_en: the same number twice, as a symmetric P says
             other = P[:, i, j]
             tol = _SYMMETRY_RTOL * np.sqrt(np.abs(P[:, i, i] * P[:, j, j]))
@@ -397,8 +311,8 @@ def _covariance(cols: _Columns, block: str, unit: str, scale: float):
                 k = int(np.flatnonzero(bad)[0])
                 raise SolutionError(
                     cols.name,
-                    f"columns {given[j, i]} and {c} differ at {_row(k)} ({_show(other[k])} and "
-                    f"{_show(x[k])}): a covariance is symmetric, give each pair once",
+                    f"columns {given[j, i]} and {c} differ at {row(k)} ({show(other[k])} and "
+                    f"{show(x[k])}): a covariance is symmetric, give each pair once",
                 )
             x = 0.5 * (x + other)
         P[:, i, j] = P[:, j, i] = x
@@ -415,16 +329,16 @@ def _covariance(cols: _Columns, block: str, unit: str, scale: float):
         names = ", ".join(sorted(given.values()))
         raise SolutionError(
             cols.name,
-            f"the {block} covariance of columns {names} is not positive definite at {_row(k)}: "
+            f"the {block} covariance of columns {names} is not positive definite at {row(k)}: "
             f"the variance of axis {'ned'[i]} given the axes before it (a Cholesky pivot) is "
-            f"{_show(d)} {_UNITS[block][1]}, not above {_e(PIVOT_FRACTION)} of its own (a "
+            f"{show(d)} {_UNITS[block][1]}, not above {bound(PIVOT_FRACTION)} of its own (a "
             "correlation of magnitude 1 or more); a covariance must be symmetric positive "
             "definite",
         )
     return P
 
 
-def _attitude(cols: _Columns, keys: dict):
+def _attitude(cols: Columns, keys: dict):
     """(q_b^n, None) (body FRD to NED) from quaternion or Euler columns, (None, heading [rad])
     from a yaw alone, or (None, None)."""
     named = [c for c in ("q_w", "q_x", "q_y", "q_z") if cols.has(c)]
@@ -448,9 +362,7 @@ def _attitude(cols: _Columns, keys: dict):
                 "columns q0..q3 do not say where the scalar is: give the key quaternion: "
                 "scalar_first or scalar_last (or name them q_w, q_x, q_y, q_z)",
             )
-        q = np.stack(
-            [cols.get(c) for c in (named and ("q_w", "q_x", "q_y", "q_z") or numbered)], -1
-        )
+        q = np.stack([cols.get(c) for c in named or numbered], -1)  # both lists in order
         if not named and keys["quaternion"] == "scalar_last":
             q = q[:, [3, 0, 1, 2]]
         with np.errstate(over="ignore"):
@@ -460,7 +372,7 @@ def _attitude(cols: _Columns, keys: dict):
             k = int(np.flatnonzero(~(off <= 1e-6))[0])
             raise SolutionError(
                 cols.name,
-                f"the quaternion at {_row(k)} has norm {_show(norm[k])}; it must be a unit one",
+                f"the quaternion at {row(k)} has norm {show(norm[k])}; it must be a unit one",
             )
         C = quat.to_dcm(q / norm[:, None])
     elif euler == ["yaw"]:  # a heading alone: the z-y-x yaw, whatever the sequence of a full set
@@ -542,7 +454,7 @@ def read_solution(source, keys: Mapping | None = None, *, truth=None) -> Solutio
             "columns (docs/score.md)",
         )
     n = len(cols["t"])
-    c = _Columns(cols, name, n)
+    c = Columns(cols, name, n)
     t = c.get("t")
     if n == 0:
         raise SolutionError(name, "has no rows")
@@ -551,8 +463,8 @@ def read_solution(source, keys: Mapping | None = None, *, truth=None) -> Solutio
         k = int(np.flatnonzero(steps <= 0)[0]) + 1
         raise SolutionError(
             name,
-            f"t is not strictly increasing at {_row(k)} (t = {_show(t[k])} s after "
-            f"{_show(t[k - 1])} s); sort the solution by time and give each epoch once",
+            f"t is not strictly increasing at {row(k)} (t = {show(t[k])} s after "
+            f"{show(t[k - 1])} s); sort the solution by time and give each epoch once",
         )
     unit = keys.get("angle_unit", "rad")
     sol = Solution(t=t, source=name)
@@ -567,7 +479,7 @@ def read_solution(source, keys: Mapping | None = None, *, truth=None) -> Solutio
     if lat is not None:
         if not c.has("alt"):
             raise SolutionError(name, "lat and lon are given without alt (ellipsoidal height [m])")
-        alt = c.get("alt", -_MAX_ALT_M, _MAX_ALT_M, f"+-{_e(_MAX_ALT_M)} m")
+        alt = c.get("alt", -_MAX_ALT_M, _MAX_ALT_M, f"+-{bound(_MAX_ALT_M)} m")
         sol.lat, sol.lon, sol.alt = lat, quat.wrap_pi(lon), alt
     elif local is not None:
         sol.lat, sol.lon, sol.alt = _from_local(local, keys.get("origin"), truth, name)
@@ -620,7 +532,7 @@ def _origin(origin, truth, name):
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not abs(v) <= lim:
             raise SolutionError(
                 name,
-                f"origin {f} is {_show(v)}; it must be a number within [-{num(lim)}, {num(lim)}] "
+                f"origin {f} is {show(v)}; it must be a number within [-{num(lim)}, {num(lim)}] "
                 "(origin: [lat_deg, lon_deg, alt_m])",
             )
     return math.radians(values[0]), math.radians(values[1]), float(values[2])

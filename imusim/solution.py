@@ -36,6 +36,7 @@ from .solution_columns import Columns, SolutionError, bound, row, show
 from .userfiles import UserFileError, open_regular, read_bounded
 
 __all__ = [
+    "BLOCKS",
     "KEYS",
     "MAX_KEYS_BYTES",
     "MAX_SOLUTION_BYTES",
@@ -58,6 +59,13 @@ KEYS = {
     "euler": "the rotation sequence of roll/pitch/yaw, scipy style (default ZYX, intrinsic)",
     "attitude_frame": "frd_ned (body FRD to NED, default) or flu_enu (body FLU to ENU)",
     "columns": "a mapping of the file's column names to the names of docs/score.md",
+}
+#: The blocks of a solution's covariance (``Solution.cov``) and the error series (NED) each one
+#: is the covariance of: the NEES blocks of a score.
+BLOCKS = {
+    "pos": ("north_m", "east_m", "down_m"),
+    "v": ("v_n_mps", "v_e_mps", "v_d_mps"),
+    "att": ("eps_n_rad", "eps_e_rad", "eps_d_rad"),
 }
 _SIDECAR_SUFFIXES = (".yaml", ".yml", ".json")
 # Physical bounds (see the module's docstring): a value outside is no solution of a vehicle on

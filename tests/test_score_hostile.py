@@ -81,6 +81,14 @@ def _block_matrix(frame, block, row):
     return P
 
 
+def _correlation_eigenvalues(P):
+    """The eigenvalues of P's correlation matrix (numpy's eigvalsh): P is positive definite
+    exactly when they all are, and unlike P's own they do not drown in a sigma of 1e6 next to
+    one of 0.01."""
+    d = np.sqrt(np.diag(P))
+    return np.linalg.eigvalsh(P / np.outer(d, d))
+
+
 # -- random corruptions --------------------------------------------------------------------------
 COLUMNS = ["lat", "lon", "alt"] + [
     f"{kind}_{block}_{x}"
@@ -112,10 +120,10 @@ def _must_refuse(column, value, frame, row) -> bool | None:
         return None  # the reader's bounds [1e-15, 1e10], with a margin either side
     if column.startswith("cov") and abs(value) > 1e19:
         return None
-    eig = np.linalg.eigvalsh(_block_matrix(frame, block, row))
-    if eig[0] <= 0:
-        return True
-    return None if eig[0] < 1e-9 * eig[-1] else False
+    eig = _correlation_eigenvalues(_block_matrix(frame, block, row))
+    if abs(eig[0]) < 1e-9:
+        return None  # singular to rounding: either answer is right
+    return bool(eig[0] < 0)
 
 
 def _check_refusal(err: str, column):
@@ -165,8 +173,8 @@ def test_a_correlation_makes_the_covariance_indefinite_or_not(block, row, rho, p
     frame = valid_solution()
     sigma = SIGMA[block]
     frame.loc[row, f"cov_{block}_{pair}"] = rho * sigma * sigma
-    eig = np.linalg.eigvalsh(_block_matrix(frame, block, row))
-    if abs(eig[0]) < 1e-9 * eig[-1]:
+    eig = _correlation_eigenvalues(_block_matrix(frame, block, row))
+    if abs(eig[0]) < 1e-9:
         return  # singular to rounding: either answer is right
     if eig[0] > 0:
         event("positive definite")

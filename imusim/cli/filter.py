@@ -52,6 +52,7 @@ from .common import _fail, _json, main, progress
     help="Seed of the initial error draw [the dataset's own seed].",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def filter_(
     dataset,
     out,
@@ -65,6 +66,7 @@ def filter_(
     max_step_s,
     seed,
     as_json,
+    quiet,
 ):
     """Run the reference GNSS/INS filter (loosely coupled error-state EKF with feedback) over
     DATASET and write its solution with sigma and covariance columns (docs/score.md)."""
@@ -100,7 +102,7 @@ def filter_(
     bar = None
     try:
         ds = load(dataset)
-        bar = progress(len(ds.imu), "filter", unit=" epochs", quiet=as_json)
+        bar = progress(len(ds.imu), "filter", unit=" epochs", quiet=as_json or quiet)
         solution = run_filter(ds, options, progress=bar)
         write_solution(solution, path, force=force)
     except (FilterError, DatasetError) as exc:

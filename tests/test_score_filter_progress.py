@@ -100,7 +100,7 @@ def test_the_bar_counts_every_imu_epoch_once(dataset, tmp_path, monkeypatch):
 
     from imusim.cli import main
 
-    monkeypatch.setattr("imusim.cli.score.progress", Spy)
+    monkeypatch.setattr("imusim.cli.filter.progress", Spy)
     res = CliRunner().invoke(main, ["filter", str(dataset), "--out", str(tmp_path / "s.csv")])
     assert res.exit_code == 0, res.output
     rows = len(pd.read_parquet(dataset / "imu.parquet"))

@@ -272,7 +272,8 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
         A dataset (:func:`imusim.load`, :func:`imusim.simulate`) or its folder.
     options : FilterOptions, optional
     progress : callable, optional
-        ``progress(n)`` after every interval, with the IMU epochs it advanced.
+        ``progress(n)`` at the start (n = 1, the first epoch) and after every interval, with
+        the IMU epochs it advanced: the calls add up to the IMU table's rows.
 
     Returns
     -------
@@ -393,6 +394,8 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
         x, P = update_at(0, predictions(win0, 0, 0, B_n), np.zeros(lay.n), P)
         record(win0, 0, [0], x[None, :], P[None])
         _feedback(est, x, lay)
+        if progress is not None:
+            progress(1)  # the first epoch, where the filter starts
         for k0, k1 in zip(ends[:-1], ends[1:], strict=True):
             k0, k1 = int(k0), int(k1)
             win = mechanize(est, imu, k0, k1, tau_a, tau_g, s.gravity_constant)

@@ -268,10 +268,12 @@ def test_an_impossible_solution_is_one_paragraph_and_exit_2(case, fmt, folder, t
     path = tmp_path / f"sol.{fmt}"
     if fmt == "csv":
         frame.to_csv(path, index=False)
-    elif frame.dtypes.eq(object).any():
-        pytest.skip("a Parquet column holds one type")
     else:
-        frame.to_parquet(path)
+        # A Parquet column holds one type: a column with text in it is a text column there.
+        text = [c for c in frame if frame[c].dtype == object]
+        frame.astype({c: str for c in text}).to_parquet(path)
+        if text:
+            words = f"column {text[0]} is not numeric"
     res = CliRunner().invoke(cli(), ["score", str(folder), str(path), *args])
     assert res.exit_code == 2, res.output
     assert res.output.startswith(f"error: {path}: ") and res.output.count("\n") == 1, res.output

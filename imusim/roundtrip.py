@@ -8,11 +8,17 @@
    model (:mod:`imusim.errorstate`) predicts from the dataset's own error parameters, with the
    normalized estimation error squared (NEES) of each block against its chi-square bound.
 
+Each fact gets a verdict.  The round trip passes when every worst error is within
+:func:`round_trip_bounds` (per method, scaled with the duration and, below 100 Hz, the rate);
+the drift passes when every NEES is within :func:`nees_bound` (a chi-square bound with a
+Bonferroni correction over the times and blocks listed).
+
 Both stream the dataset row group by row group, so memory stays bounded for any length.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,15 +30,24 @@ from .contract import IMU_COLUMNS
 from .dataset import iter_row_groups
 
 __all__ = [
+    "BOUND_MIN_DURATION_S",
+    "BOUND_RATE_HZ",
     "DRIFT_TIMES_S",
     "LINEAR_ATTITUDE_SIGMA_RAD",
+    "NEES_ALPHA",
+    "RATE_EXPONENT",
+    "ROUND_TRIP_BOUND_1H",
+    "VERTICAL_TIME_CONSTANT_S",
     "DriftPlan",
     "DriftReport",
     "RoundTrip",
     "drift_report",
     "fly",
+    "nees_bound",
     "nees_note",
     "plan_drift",
+    "round_trip_bounds",
+    "round_trip_verdict",
     "sparse_truth",
 ]
 
@@ -43,6 +58,92 @@ DRIFT_TIMES_S = (1.0, 2.0, 5.0, 10.0, 20.0, 60.0, 120.0, 300.0, 600.0, 1200.0, 1
 #: against the modelled errors, so later times are not reported.
 LINEAR_ATTITUDE_SIGMA_RAD = 0.02
 _BLOCKS = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6, 9)}
+
+#: The round trip's bound for one hour at BOUND_RATE_HZ or faster, per method [m, m, m/s,
+#: rad].  The reference's is the requirement, 7,000 times what drive_1h reaches (1.4e-8 m);
+#: the strapdown's (increments only, two-sample coning and sculling) is set ten times above its
+#: worst shipped profile at 10 Hz once scaled (docs/design.md, "The round trip's verdict").
+ROUND_TRIP_BOUND_1H = {
+    "reference": {
+        "horizontal_m": 1e-4,
+        "vertical_m": 1e-4,
+        "velocity_mps": 1e-7,
+        "attitude_rad": 1e-10,
+    },
+    "strapdown": {
+        "horizontal_m": 1e-2,
+        "vertical_m": 2e-2,
+        "velocity_mps": 1e-4,
+        "attitude_rad": 2e-8,
+    },
+}
+#: Below this rate the integrators' truncation error is no longer at the float64 floor [Hz].
+BOUND_RATE_HZ = 100.0
+#: The bound grows like (BOUND_RATE_HZ / rate)^p below BOUND_RATE_HZ: the reference's errors
+#: fall at least with the fourth power of the rate there, the strapdown's with the third.
+RATE_EXPONENT = {"reference": 4, "strapdown": 3}
+#: Shorter runs are bounded as if they lasted this long [s]: their errors are rounding, which
+#: does not shrink with the duration.
+BOUND_MIN_DURATION_S = 60.0
+#: e-folding time of the free-inertial vertical channel, sqrt(a / 2 g) [s] (about 571 s).
+VERTICAL_TIME_CONSTANT_S = math.sqrt(earth.A / (2.0 * earth.GAMMA_E))
+#: Family-wise probability that one run of an IMU that follows its model fails the drift check.
+NEES_ALPHA = 1e-3
+#: The 3-dof blocks of the drift, each tested against the NEES bound at every listed time.
+NEES_DOF = 3
+
+
+def round_trip_bounds(duration_s: float, rate_hz: float, method: str = "reference") -> dict:
+    """The largest worst error that the round trip may show and still pass.
+
+    ``bound = B_1h * max(duration_s, 60 s) / 3600 s * max(1, (100 Hz / rate_hz)^p)``, with
+    ``B_1h`` from :data:`ROUND_TRIP_BOUND_1H` and ``p`` from :data:`RATE_EXPONENT`; beyond one
+    hour the vertical and velocity bounds also grow by ``cosh((duration_s - 3600 s) / tau_v)``,
+    the free-inertial vertical instability that amplifies any error present at the hour.
+
+    Parameters
+    ----------
+    duration_s : float
+        Duration flown [s].
+    rate_hz : float
+        IMU rate [Hz] (from the epochs' spacing; not finite or not positive: no rate term).
+    method : {"reference", "strapdown"}
+        The integrator flown.
+
+    Returns
+    -------
+    dict
+        ``horizontal_m``, ``vertical_m`` [m], ``velocity_mps`` [m/s], ``attitude_rad`` [rad].
+    """
+    per_hour = ROUND_TRIP_BOUND_1H[method]
+    scale = max(float(duration_s), BOUND_MIN_DURATION_S) / 3600.0
+    if math.isfinite(rate_hz) and rate_hz > 0:
+        scale *= max(1.0, (BOUND_RATE_HZ / rate_hz) ** RATE_EXPONENT[method])
+    beyond = max(float(duration_s) - 3600.0, 0.0) / VERTICAL_TIME_CONSTANT_S
+    unstable = math.cosh(beyond) if beyond < 700.0 else math.inf
+    return {
+        k: b * scale * (unstable if k in ("vertical_m", "velocity_mps") else 1.0)
+        for k, b in per_hour.items()
+    }
+
+
+def round_trip_verdict(worst: dict, bounds: dict) -> dict:
+    """Per quantity whether the worst error is within its bound (a NaN error is not)."""
+    return {k: bool(worst[k] <= bounds[k]) for k in bounds}
+
+
+def nees_bound(n_tests: int, alpha: float = NEES_ALPHA, dof: int = NEES_DOF) -> float:
+    """Upper chi-square bound of each of ``n_tests`` NEES values of one run.
+
+    Each NEES (one block at one time) is chi-square with ``dof`` degrees of freedom when the
+    IMU follows its model; the values are correlated (the same run at other times, the blocks
+    coupled), so the bound is Bonferroni's: each one is above ``chi2.isf(alpha / n_tests, dof)``
+    with probability ``alpha / n_tests``, and any of them with probability at most ``alpha``
+    whatever the correlation.
+    """
+    from scipy.stats import chi2
+
+    return float(chi2.isf(alpha / max(int(n_tests), 1), dof))
 
 
 @dataclass
@@ -137,9 +238,29 @@ class DriftReport:
     nees: dict  # position, velocity, attitude -> list over times (3 dof each)
     nees_bound_95: float
     outside_model: list  # error terms of the dataset that the 15-state model does not carry
+    nees_bound: float = math.inf  # the verdict's bound on every NEES (:func:`nees_bound`)
+    within: dict = field(default_factory=dict)  # block -> list over times of NEES <= bound
+
+    @property
+    def passed(self) -> bool:
+        """Every NEES within the bound: the IMU's drift is consistent with its model."""
+        return all(all(v) for v in self.within.values())
+
+    @property
+    def worst_nees(self) -> tuple:
+        """``(NEES, block, t [s])`` of the largest NEES (NaN first: it fails)."""
+        cells = [
+            (v, b, t) for b, vs in self.nees.items() for v, t in zip(vs, self.times, strict=True)
+        ]
+        return max(cells, key=lambda c: math.inf if math.isnan(c[0]) else c[0])
 
     def as_dict(self) -> dict:
         return {
+            "verdict": "pass" if self.passed else "fail",
+            "nees_bound": self.nees_bound,
+            "nees_alpha": NEES_ALPHA,
+            "nees_tests": sum(len(v) for v in self.nees.values()),
+            "within": self.within,
             "t_s": self.times,
             "actual": self.actual,
             "predicted_sigma": self.predicted_sigma,
@@ -253,22 +374,28 @@ def drift_report(plan: DriftPlan, flown: RoundTrip) -> DriftReport:
         ).tolist()
         for name, b in _BLOCKS.items()
     }
+    bound = nees_bound(sum(len(v) for v in nees.values()))
     return DriftReport(
         times=flown.times.tolist(),
         actual=norms(e),
         predicted_sigma=norms(s),
         nees=nees,
-        nees_bound_95=float(chi2.ppf(0.95, 3)),
+        nees_bound_95=float(chi2.ppf(0.95, NEES_DOF)),
         outside_model=plan.outside_model,
+        nees_bound=bound,
+        within={b: [bool(x <= bound) for x in v] for b, v in nees.items()},
     )
 
 
 def nees_note(report: DriftReport) -> str:
-    """One line on what a single run's NEES can say."""
+    """One line on what a single run's NEES can say, and the verdict's bound."""
+    n = sum(len(v) for v in report.nees.values())
     note = (
-        f"NEES of one run: 3 dof per block, below {report.nees_bound_95:.2f} in 95% of runs; "
-        f"shown while the predicted attitude 1-sigma is below {LINEAR_ATTITUDE_SIGMA_RAD} rad, "
-        "where the linear model holds"
+        f"NEES of one run, 3 dof per block: each within {report.nees_bound:.2f} (chi-square's "
+        f"upper {NEES_ALPHA / max(n, 1):.2g} quantile, Bonferroni over {n} values: a run that "
+        f"follows its model fails with probability <= {NEES_ALPHA:g}); shown while the "
+        f"predicted attitude 1-sigma is below {LINEAR_ATTITUDE_SIGMA_RAD} rad, where the "
+        "linear model holds"
     )
     if report.outside_model:
         note += "; outside the 15-state model: " + ", ".join(report.outside_model)

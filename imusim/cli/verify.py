@@ -1,8 +1,13 @@
-"""``imusim verify``: the ideal IMU's round trip, and the real IMU's drift against the model."""
+"""``imusim verify``: the ideal IMU's round trip, and the real IMU's drift against the model.
+
+Exit status 0 when both verdicts pass, 1 when either fails, 2 when the dataset cannot be
+verified (damaged, changed, unreadable).
+"""
 
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import click
@@ -24,9 +29,18 @@ _UNITS = {"horizontal_m": "m", "vertical_m": "m", "velocity_mps": "m/s", "attitu
 )
 def verify(dataset, as_json, method):
     """Fly the truth's ideal IMU forward from its first row (the round trip, which must come back
-    to the truth) and, when the dataset's IMU has errors, fly the IMU itself and set its drift
-    against the error-state model's predicted 1-sigma."""
-    from ..roundtrip import drift_report, fly, nees_note, plan_drift, sparse_truth
+    to the truth within bounds) and, when the dataset's IMU has errors, fly the IMU itself and
+    set its drift against the error-state model's predicted 1-sigma (its NEES within a
+    chi-square bound).  Exit status 0: both pass; 1: either fails; 2: not a dataset to verify."""
+    from ..roundtrip import (
+        drift_report,
+        fly,
+        nees_note,
+        plan_drift,
+        round_trip_bounds,
+        round_trip_verdict,
+        sparse_truth,
+    )
 
     started = time.perf_counter()
     manifest, _ = _open_dataset(dataset, (), require=("truth", "imu"))
@@ -70,11 +84,22 @@ def verify(dataset, as_json, method):
     report["duration_s"] = ideal.duration_s
     report["epochs"] = ideal.epochs
     report["method"] = method
+    rate_hz = (ideal.epochs - 1) / ideal.duration_s if ideal.duration_s > 0 else math.nan
+    bounds = round_trip_bounds(ideal.duration_s, rate_hz, method)
+    within = round_trip_verdict({k: v[0] for k, v in ideal.worst.items()}, bounds)
+    round_trip_ok = all(within.values())
+    passed = round_trip_ok and (drift is None or drift.passed)
+    report["rate_hz"] = rate_hz
+    report["verdict"] = "pass" if passed else "fail"
+    report["round_trip_verdict"] = "pass" if round_trip_ok else "fail"
+    report["bounds"] = bounds
+    report["within"] = within
     report["imu_drift"] = None if drift is None else drift.as_dict()
     report["elapsed_s"] = round(elapsed, 3)
+    status = 0 if passed else 1
     if as_json:
         click.echo(_json(report))
-        return
+        sys.exit(status)
     click.echo(
         f"{dataset}: {ideal.epochs} epochs over {ideal.duration_s:.1f} s, method {method}\n"
         "ideal IMU (the truth's own columns) flown back to the truth:"
@@ -93,8 +118,38 @@ def verify(dataset, as_json, method):
                 f"{drift.actual[k][i]:10.3g} / {drift.predicted_sigma[k][i]:9.3g}" for k in _UNITS
             )
             nees = " ".join(
-                f"{drift.nees[b][i]:5.2f}" for b in ("position", "velocity", "attitude")
+                f"{drift.nees[b][i]:5.2f}{' ' if drift.within[b][i] else '!'}"
+                for b in ("position", "velocity", "attitude")
             )
             click.echo(f"  {t:7.1f} {cells}   {nees}")
         click.echo(f"  ({nees_note(drift)})")
     click.echo(f"  ({elapsed:.2f} s)")
+    click.echo(_verdict_line(report, drift))
+    sys.exit(status)
+
+
+def _verdict_line(report, drift) -> str:
+    """``verify: PASS|FAIL`` and why, in one line: every bound of the round trip, the drift's
+    largest NEES against its bound."""
+    cells = []
+    for k, unit in _UNITS.items():
+        sign = "<=" if report["within"][k] else ">"
+        cells.append(
+            f"{k[: k.rindex('_')]} {report[k]:.3g} {unit} {sign} {report['bounds'][k]:.2g} {unit}"
+        )
+    trip = "within bounds" if report["round_trip_verdict"] == "pass" else "OUT OF BOUNDS"
+    line = f"verify: {report['verdict'].upper()} round trip {trip} ({', '.join(cells)})"
+    if drift is None:
+        return line + "; IMU ideal, no drift to check"
+    value, block, t = drift.worst_nees
+    if drift.passed:
+        return (
+            f"{line}; IMU drift consistent with its model (largest NEES {value:.3g} <= "
+            f"{drift.nees_bound:.3g}, {block} at t = {t:g} s)"
+        )
+    bad = sum(not x for v in drift.within.values() for x in v)
+    return (
+        f"{line}; IMU drift NOT consistent with its model ({bad} NEES above "
+        f"{drift.nees_bound:.3g}, largest {value:.3g}, {block} at t = {t:g} s: the IMU's errors "
+        "exceed what its manifest says)"
+    )

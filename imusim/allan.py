@@ -137,25 +137,39 @@ def read_noise(tau, adev, max_tau: float | None = None) -> dict:
         ``white_noise``: ADEV at tau = 1 s (log-log interpolated if 1 s is not a cluster time)
         [unit sqrt(s)], i.e. the density N of white rate noise; ``bias_instability``: the
         minimum of the curve / 0.664 [unit]; ``bias_instability_tau_s``: where it is; each one
-        value per column.
+        value per column.  A curve that is zero everywhere reads 0 and 0, with NaN for where.
     """
     tau = np.asarray(tau, dtype=float)
     a = np.asarray(adev, dtype=float)
     a = a[:, None] if a.ndim == 1 else a
-    lt, la = np.log(tau), np.log(a)
-    white = (
-        np.exp([np.interp(0.0, lt, la[:, j]) for j in range(a.shape[1])])
-        if tau.size and tau[0] <= 1.0 <= tau[-1]
-        else np.full(a.shape[1], math.nan)
-    )
     usable = tau <= max_tau if max_tau is not None and np.any(tau <= max_tau) else tau > 0
     i = np.flatnonzero(usable)[np.argmin(a[usable], axis=0)]
     cols = np.arange(a.shape[1])
+    # A curve that is zero everywhere (an ideal IMU's imu - truth) has no minimum to place.
+    flat_zero = ~np.any(a > 0, axis=0)
     return {
-        "white_noise": white,
+        "white_noise": _at_one_second(tau, a),
         "bias_instability": a[i, cols] / FLICKER_ADEV,
-        "bias_instability_tau_s": tau[i],
+        "bias_instability_tau_s": np.where(flat_zero, math.nan, tau[i]),
     }
+
+
+def _at_one_second(tau, a):
+    """ADEV at tau = 1 s per column: the value when 1 s is a cluster time, else log-log
+    interpolated between its neighbours; 0 between two zeros, NaN out of range or next to a
+    single zero (the log of 0 is not a number, and no warning is raised for it)."""
+    out = np.full(a.shape[1], math.nan)
+    j = int(np.searchsorted(tau, 1.0))
+    if j < tau.size and math.isclose(tau[j], 1.0, rel_tol=1e-9):
+        return a[j].copy()
+    if j == 0 or j == tau.size:
+        return out
+    lo, hi = a[j - 1], a[j]
+    w = -math.log(tau[j - 1]) / (math.log(tau[j]) - math.log(tau[j - 1]))
+    both = (lo > 0) & (hi > 0)
+    out[both] = np.exp((1.0 - w) * np.log(lo[both]) + w * np.log(hi[both]))
+    out[(lo == 0) & (hi == 0)] = 0.0
+    return out
 
 
 def plot_adev(curves: dict, path, title: str = "") -> None:
@@ -177,13 +191,20 @@ def plot_adev(curves: dict, path, title: str = "") -> None:
 
     fig, axes = plt.subplots(1, len(curves), figsize=(6.0 * len(curves), 4.5), squeeze=False)
     for ax, (name, (tau, lines, ylabel)) in zip(axes[0], curves.items(), strict=True):
+        drawn = 0
         for label, y in lines.items():
-            ax.loglog(tau, y, marker=".", label=label)
+            y = np.asarray(y, dtype=float)
+            if np.any(y > 0):  # a log axis has no place for zeros
+                ax.loglog(tau, np.where(y > 0, y, np.nan), marker=".", label=label)
+                drawn += 1
+        if not drawn:
+            ax.text(0.5, 0.5, "zero at every tau", ha="center", transform=ax.transAxes)
         ax.set_title(name)
         ax.set_xlabel("averaging time tau [s]")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
+        if drawn:
+            ax.legend()
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import textwrap
 from pathlib import Path
 
@@ -621,15 +620,6 @@ def test_allan_command_prints_json_and_plots(tmp_path):
     assert "ARW [deg/sqrt(h)]" in r.output and "tau [s]" in r.output
     r = run("allan", out, "--errors")
     assert r.exit_code == 0 and "imu - truth" in r.output
-
-
-def test_allan_without_matplotlib_still_prints(tmp_path, monkeypatch):
-    out = generate(profile_from_dict(yaml.safe_load(STATIC)), tmp_path / "s", imu_grade="consumer")
-    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
-    r = run("allan", out, "--plot", tmp_path / "no.png")
-    assert r.exit_code == 0
-    assert "matplotlib is not installed" in r.output and "tau [s]" in r.output
-    assert not (tmp_path / "no.png").exists()
 
 
 def test_generate_with_imu_grade_flag(tmp_path):

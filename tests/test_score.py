@@ -459,7 +459,7 @@ def test_cli_plot_without_matplotlib_names_the_extra(tmp_path, monkeypatch):
         cli(),
         ["score", str(folder), str(tmp_path / "sol.parquet"), "--plot", str(tmp_path / "p.png")],
     )
-    assert res.exit_code == 0
+    assert res.exit_code == 2  # refused before scoring (imusim.cli.common._check_plot_path)
     assert "pip install 'imusim[plot]'" in res.output
     assert not (tmp_path / "p.png").exists()
 

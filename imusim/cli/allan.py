@@ -26,7 +26,8 @@ from .common import (
     "--plot",
     "plot_path",
     type=_NonEmptyPath(),
-    help="Also save a log-log plot to this file, e.g. allan.png (needs matplotlib).",
+    help="Also save a log-log plot to this file, e.g. allan.png (needs matplotlib: pip install "
+    "'imusim[plot]').",
 )
 @click.option(
     "--errors",
@@ -84,10 +85,11 @@ def allan(dataset, as_json, plot_path, errors_only):
             "white_noise_per_sqrt_hz": noise["white_noise"].tolist(),
             "bias_instability": noise["bias_instability"].tolist(),
             "bias_instability_tau_s": noise["bias_instability_tau_s"].tolist(),
+            # Zero at every tau (an ideal IMU's imu - truth): no noise, and no minimum to place.
+            "identically_zero": (~np.any(adev > 0, axis=0)).tolist(),
         }
         curves[sensor] = (tau, adev, noise)
     elapsed = time.perf_counter() - started
-    plot_note = None
     if plot_path:
         try:
             av.plot_adev(
@@ -99,13 +101,13 @@ def allan(dataset, as_json, plot_path, errors_only):
                 plot_path,
                 title=f"{dataset} ({report['source']})",
             )  # fmt: skip
-            plot_note = f"plot saved to {plot_path}"
-        except ImportError:
-            plot_note = "matplotlib is not installed: no plot (pip install matplotlib)"
-            click.echo(plot_note, err=True)
+        except ImportError as exc:  # checked before computing; a broken installation
+            _fail_flag(
+                "--plot", f"matplotlib cannot be imported ({exc}): pip install 'imusim[plot]'"
+            )
         except (OSError, ValueError, RuntimeError) as exc:
             _fail_flag("--plot", f"cannot save {plot_path}: {exc}")
-        report["plot"] = plot_path if plot_note.startswith("plot saved") else None
+        report["plot"] = plot_path
     if as_json:
         click.echo(_json(report))
         return
@@ -120,7 +122,15 @@ def allan(dataset, as_json, plot_path, errors_only):
         row = "  ".join(f"{curves[s][1][j, i] * scale[s]:16.6g}" for s in sensors for i in range(3))
         click.echo(f"{tj:10.4g}  {row}")
     a_noise, g_noise = curves["accelerometer"][2], curves["gyroscope"][2]
-    fmt = lambda v: ", ".join(f"{x:.4g}" for x in v)  # noqa: E731
+    fmt = lambda v: ", ".join("undefined" if math.isnan(x) else f"{x:.4g}" for x in v)  # noqa: E731
+    for sensor in sensors:
+        zero = report[sensor]["identically_zero"]
+        if any(zero):
+            axes = ", ".join(a for a, z in zip("xyz", zero, strict=True) if z)
+            click.echo(
+                f"{sensor} {axes}: the {report['source']} increments are identically zero (an "
+                "ideal IMU): ADEV 0 at every tau, no noise, no bias instability (its tau undefined)"
+            )
     click.echo("read off the curves (x, y, z):")
     click.echo(f"  VRW [m/s/sqrt(h)]         {fmt(a_noise['white_noise'] * 60.0)}")
     click.echo(
@@ -132,6 +142,6 @@ def allan(dataset, as_json, plot_path, errors_only):
         f"  gyro bias instability [deg/h] {fmt(g_noise['bias_instability'] * scale['gyroscope'])}"
         f"  at tau [s] {fmt(g_noise['bias_instability_tau_s'])}"
     )
-    if plot_note and plot_note.startswith("plot saved"):
-        click.echo(plot_note)
+    if plot_path:
+        click.echo(f"plot saved to {plot_path}")
     click.echo(f"  ({elapsed:.2f} s)")

@@ -242,7 +242,8 @@ def _open_dataset(dataset, names, require=None):
 
 
 def _check_plot_path(plot_path):
-    """Refuse a --plot file that cannot be written, before any computation."""
+    """Refuse a --plot that cannot be honoured (no matplotlib, a file that cannot be written or
+    whose extension matplotlib does not know), before any computation."""
     if plot_path is None:
         return
     from pathlib import Path
@@ -257,7 +258,11 @@ def _check_plot_path(plot_path):
         _fail_flag("--plot", f"folder {parent} is not writable")
     formats = _plot_formats()
     if formats is None:
-        return  # no matplotlib: the command says so and prints its numbers without a plot
+        _fail_flag(
+            "--plot",
+            f"saving {plot_path} needs matplotlib, which is not installed; install the plot "
+            "extra with pip install 'imusim[plot]', or leave out --plot",
+        )
     suffix = path.suffix.lower().removeprefix(".")
     if suffix not in formats:
         got = f"'.{suffix}'" if suffix else "no extension"

@@ -46,6 +46,7 @@ __all__ = [
     "nees_bound",
     "nees_note",
     "plan_drift",
+    "predict_drift_covariance",
     "round_trip_bounds",
     "round_trip_verdict",
     "sparse_truth",
@@ -60,7 +61,7 @@ LINEAR_ATTITUDE_SIGMA_RAD = 0.02
 _BLOCKS = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6, 9)}
 
 #: The round trip's bound for one hour at BOUND_RATE_HZ or faster, per method [m, m, m/s,
-#: rad].  The reference's is the requirement, 7,000 times what drive_1h reaches (1.4e-8 m);
+#: rad].  The reference's is the requirement, about 7,000 times what drive_1h reaches;
 #: the strapdown's (increments only, two-sample coning and sculling) is set ten times above its
 #: worst shipped profile at 10 Hz once scaled (docs/design.md, "The round trip's verdict").
 ROUND_TRIP_BOUND_1H = {
@@ -287,11 +288,10 @@ def plan_drift(manifest, truth) -> DriftPlan | None:
 
     ``truth`` is a truth table for the prediction to sample (:func:`sparse_truth`).  The run
     starts on the truth, so the initial navigation errors are zero.  The Gauss-Markov biases
-    start stationary; the turn-on bias, and the scale factor and misalignment acting on the
-    first specific force and rate, are constant biases in six more states (the 15-state model
-    has no state for scale factor and misalignment, so their effect at the start is carried as
-    bias; during manoeuvres it changes, which the model does not see).  The covariance is
-    propagated in steps of 1 s with F frozen at each step's middle.
+    start stationary; the turn-on biases are constant biases in six more states, and the scale
+    factor and misalignment matrices E_a, E_g (the ``(I + S + M)`` of the injector) in 18 more:
+    constant, with E f^b(t) and E w^b(t) entering where a bias does, so their effect follows the
+    vehicle's manoeuvres (:func:`predict_drift_covariance`).
     """
     from .montecarlo import model_terms
     from .sensors.imu import resolve_imu
@@ -305,48 +305,102 @@ def plan_drift(manifest, truth) -> DriftPlan | None:
     if not any(any(v) for v in terms):
         return None
     Q, tau_a, tau_g, var_a, var_g = model_terms(params)
-    f0 = np.array([truth[f"f_{c}"][0] for c in "xyz"])
-    w0 = np.array([truth[f"w_{c}"][0] for c in "xyz"])
-    # Constant biases ride in states of their own (they do not decay with the Gauss-Markov
-    # bias's correlation time): the turn-on bias, and scale factor and misalignment at the start.
-    P0 = np.zeros((21, 21))
+    P0 = np.zeros((_DRIFT_STATES, _DRIFT_STATES))
     P0[9:12, 9:12] = np.diag(var_a)
     P0[12:15, 12:15] = np.diag(var_g)
-    P0[15:18, 15:18] = np.diag(np.square(a.turn_on_bias) + _static_var(a, f0))
-    P0[18:21, 18:21] = np.diag(np.square(g.turn_on_bias) + _static_var(g, w0))
+    P0[15:18, 15:18] = np.diag(np.square(a.turn_on_bias))
+    P0[18:21, 18:21] = np.diag(np.square(g.turn_on_bias))
+    P0[21:30, 21:30] = np.diag(_matrix_error_var(a))
+    P0[30:39, 30:39] = np.diag(_matrix_error_var(g))
     duration = float(truth["t"][-1])
     times = np.array(sorted({t for t in DRIFT_TIMES_S if t < duration} | {duration}))
     g_const = manifest["profile"].get("constant_gravity_mps2")
-    pred = es.predict_covariance(
-        truth,
-        P0,
-        Q,
-        tau_a,
-        tau_g,
-        times,
-        step_s=1.0,
-        gravity_constant=g_const,
-        constant_biases=True,
-    )
-    linear = np.linalg.norm(pred["sigma"][:, 6:9], axis=1) <= LINEAR_ATTITUDE_SIGMA_RAD
+    pred = predict_drift_covariance(truth, P0, Q, tau_a, tau_g, times, gravity_constant=g_const)
+    sigma_eps = np.sqrt(np.clip(np.einsum("nii->ni", pred[:, 6:9, 6:9]), 0.0, None))
+    linear = np.linalg.norm(sigma_eps, axis=1) <= LINEAR_ATTITUDE_SIGMA_RAD
     keep = linear | (np.arange(len(times)) == 0)  # at least the first time
     rows = es.truth_rows(truth, times[keep])
     r_m, r_n = earth.radii(rows["lat"])
     scale = np.ones((int(keep.sum()), 9))
     scale[:, 0] = r_m + rows["alt"]
     scale[:, 1] = (r_n + rows["alt"]) * np.cos(rows["lat"])
-    P = pred["P"][keep, :9, :9] * scale[:, :, None] * scale[:, None, :]
+    P = pred[keep, :9, :9] * scale[:, :, None] * scale[:, None, :]
     outside = ["bias random walk"] if any(a.random_walk + g.random_walk) else []
-    if any(a.scale_factor + g.scale_factor) or any(sum(a.misalignment + g.misalignment, ())):
-        outside.append("scale factor and misalignment during manoeuvres (carried at the start)")
     return DriftPlan(times[keep], P, outside, params.grade)
 
 
-def _static_var(p, x0):
-    """Variance of (S + M) x0 per axis: scale factor and misalignment as a bias at the start."""
-    return np.square(np.asarray(p.scale_factor) * x0) + np.square(np.asarray(p.misalignment)) @ (
-        np.square(x0)
-    )
+#: The drift's state: the 15 of the error-state model, constant accelerometer and gyro biases
+#: (3 + 3), and the accelerometer's and gyro's scale-factor-and-misalignment matrices (9 + 9).
+_DRIFT_STATES = 39
+
+
+def _matrix_error_var(p):
+    """Variance of each entry of E = S + M, row by row: the injector draws the diagonal as
+    scale_factor * n and adds misalignment * n' to every entry (its diagonal is zero in the
+    presets)."""
+    return (np.diag(np.square(p.scale_factor)) + np.square(np.asarray(p.misalignment))).ravel()
+
+
+def _times_matrix(x):
+    """H (k, 3, 9) with E x = H vec(E) for E taken row by row: H[i, 3 i + j] = x_j."""
+    H = np.zeros((len(x), 3, 9))
+    for i in range(3):
+        H[:, i, 3 * i : 3 * i + 3] = x
+    return H
+
+
+def predict_drift_covariance(
+    truth, P0, Q, tau_a, tau_g, times, *, step_s=1.0, gravity_constant=None
+) -> np.ndarray:
+    """Covariance (n, 39, 39) of the drift's state at ``times`` [s] along ``truth``.
+
+    The 21 states of :func:`imusim.errorstate.predict_covariance` with ``constant_biases``,
+    and the 18 entries of E_a and E_g: dx/dt = F x + B_a H(f^b) vec(E_a) + B_g H(w^b) vec(E_g),
+    where B_a, B_g are the columns through which a constant bias enters (an error E x of a
+    sensor is a bias of that size).  F, G, f^b and w^b are taken at each step's middle (the
+    truth's nearest row) and each step is discretized exactly (Van Loan).
+    """
+    times = np.asarray(times, dtype=float)
+    t_end = float(times.max()) if times.size else 0.0
+    n_steps = int(np.ceil(t_end / step_s - 1e-9))
+    grid = np.linspace(0.0, n_steps * step_s, n_steps + 1)
+    grid = np.union1d(grid[grid <= t_end], times)  # the report times on the grid
+    mids = 0.5 * (grid[:-1] + grid[1:])
+    rows = es.truth_rows(truth, mids) if mids.size else {}
+    tt = np.asarray(truth["t"], dtype=float)
+    near = np.clip(np.searchsorted(tt, mids), 0, len(tt) - 1)
+    before = np.clip(near - 1, 0, len(tt) - 1)
+    near = np.where(np.abs(tt[before] - mids) < np.abs(tt[near] - mids), before, near)
+    H_f = _times_matrix(np.column_stack([np.asarray(truth[f"f_{c}"])[near] for c in "xyz"]))
+    H_w = _times_matrix(np.column_stack([np.asarray(truth[f"w_{c}"])[near] for c in "xyz"]))
+    n = _DRIFT_STATES
+    P = np.array(P0, dtype=float)
+    out = np.empty((len(times), n, n))
+    j = 0
+    while j < len(times) and times[j] <= grid[0]:
+        out[j] = P
+        j += 1
+    for b0 in range(0, len(mids), 256):  # about 12 MB of matrices per block
+        b1 = min(b0 + 256, len(mids))
+        Fs = np.zeros((b1 - b0, n, n))
+        Gs = []
+        for i in range(b0, b1):
+            row = {k: v[i] for k, v in rows.items()}
+            F, G = es._with_constant_biases(
+                es.system_matrix(row, tau_a, tau_g, "seed", gravity_constant), es.noise_matrix(row)
+            )
+            Fs[i - b0, :21, :21] = F
+            Fs[i - b0, :9, 21:30] = F[:9, 15:18] @ H_f[i]
+            Fs[i - b0, :9, 30:39] = F[:9, 18:21] @ H_w[i]
+            Gs.append(np.vstack([G, np.zeros((n - 21, G.shape[1]))]))
+        Phis, Qks = es.discretize(Fs, np.stack(Gs), Q, np.diff(grid[b0 : b1 + 1]))
+        for i in range(b0, b1):
+            P = Phis[i - b0] @ P @ Phis[i - b0].T + Qks[i - b0]
+            P = 0.5 * (P + P.T)
+            while j < len(times) and times[j] <= grid[i + 1] + 1e-9:
+                out[j] = P
+                j += 1
+    return out
 
 
 def drift_report(plan: DriftPlan, flown: RoundTrip) -> DriftReport:

@@ -274,13 +274,29 @@ class DriftReport:
 
 def sparse_truth(dataset, every_s: float = 0.5) -> dict:
     """The truth's rows every ``every_s`` seconds (the first epoch of each slot), read row group
-    by row group: what the covariance prediction samples, in bounded memory."""
+    by row group: what the covariance prediction samples, in bounded memory.
+
+    Also ``int_f_x`` ... ``int_w_z``: the running sums of the increments dv, dtheta up to each
+    kept row (the integrals of f^b and w^b from the first epoch [m/s, rad]), from which a step's
+    mean specific force and rate follow exactly, whatever vibration the samples alias.
+    """
     keep = []
+    carry = np.zeros(6)
+    inc = [f"dv_{c}" for c in "xyz"] + [f"dtheta_{c}" for c in "xyz"]
     for chunk in iter_row_groups(dataset, "truth"):
         k = np.round(chunk["t"] / every_s)
         first = np.concatenate([[True], k[1:] != k[:-1]])
-        keep.append({c: v[first] for c, v in chunk.items()})
+        running = carry + np.cumsum(np.column_stack([chunk[c] for c in inc]), axis=0)
+        carry = running[-1]
+        part = {c: v[first] for c, v in chunk.items()}
+        for i, name in enumerate(_INTEGRALS):
+            part[name] = running[first, i]
+        keep.append(part)
     return {c: np.concatenate([part[c] for part in keep]) for c in keep[0]}
+
+
+#: The running integrals of f^b and w^b in :func:`sparse_truth`.
+_INTEGRALS = tuple(f"int_{q}_{c}" for q in "fw" for c in "xyz")
 
 
 def plan_drift(manifest, truth) -> DriftPlan | None:
@@ -349,6 +365,30 @@ def _times_matrix(x):
     return H
 
 
+def _nearest(tt, t):
+    """Index of the row of ``tt`` (increasing) nearest to each ``t``."""
+    i = np.clip(np.searchsorted(tt, t), 0, len(tt) - 1)
+    before = np.clip(i - 1, 0, len(tt) - 1)
+    return np.where(np.abs(tt[before] - t) < np.abs(tt[i] - t), before, i)
+
+
+def _step_means(truth, grid, q):
+    """Mean of f^b (``q="f"``) or w^b (``"w"``) over each step of ``grid`` (k, 3): from the
+    running integrals of :func:`sparse_truth` where the truth has them and the step spans
+    rows, else the sample nearest the step's middle."""
+    tt = np.asarray(truth["t"], dtype=float)
+    mids = 0.5 * (grid[:-1] + grid[1:])
+    mean = np.column_stack([np.asarray(truth[f"{q}_{c}"])[_nearest(tt, mids)] for c in "xyz"])
+    if all(f"int_{q}_{c}" in truth for c in "xyz"):
+        i0, i1 = _nearest(tt, grid[:-1]), _nearest(tt, grid[1:])
+        span = tt[i1] - tt[i0]
+        ok = span > 0
+        for j, c in enumerate("xyz"):
+            integral = np.asarray(truth[f"int_{q}_{c}"], dtype=float)
+            mean[ok, j] = (integral[i1[ok]] - integral[i0[ok]]) / span[ok]
+    return mean
+
+
 def predict_drift_covariance(
     truth, P0, Q, tau_a, tau_g, times, *, step_s=1.0, gravity_constant=None
 ) -> np.ndarray:
@@ -357,8 +397,9 @@ def predict_drift_covariance(
     The 21 states of :func:`imusim.errorstate.predict_covariance` with ``constant_biases``,
     and the 18 entries of E_a and E_g: dx/dt = F x + B_a H(f^b) vec(E_a) + B_g H(w^b) vec(E_g),
     where B_a, B_g are the columns through which a constant bias enters (an error E x of a
-    sensor is a bias of that size).  F, G, f^b and w^b are taken at each step's middle (the
-    truth's nearest row) and each step is discretized exactly (Van Loan).
+    sensor is a bias of that size).  F and G are taken at each step's middle (the truth's
+    nearest row), f^b and w^b as their means over the step (:func:`_step_means`), and each
+    step is discretized exactly (Van Loan).
     """
     times = np.asarray(times, dtype=float)
     t_end = float(times.max()) if times.size else 0.0
@@ -367,12 +408,8 @@ def predict_drift_covariance(
     grid = np.union1d(grid[grid <= t_end], times)  # the report times on the grid
     mids = 0.5 * (grid[:-1] + grid[1:])
     rows = es.truth_rows(truth, mids) if mids.size else {}
-    tt = np.asarray(truth["t"], dtype=float)
-    near = np.clip(np.searchsorted(tt, mids), 0, len(tt) - 1)
-    before = np.clip(near - 1, 0, len(tt) - 1)
-    near = np.where(np.abs(tt[before] - mids) < np.abs(tt[near] - mids), before, near)
-    H_f = _times_matrix(np.column_stack([np.asarray(truth[f"f_{c}"])[near] for c in "xyz"]))
-    H_w = _times_matrix(np.column_stack([np.asarray(truth[f"w_{c}"])[near] for c in "xyz"]))
+    H_f = _times_matrix(_step_means(truth, grid, "f"))
+    H_w = _times_matrix(_step_means(truth, grid, "w"))
     n = _DRIFT_STATES
     P = np.array(P0, dtype=float)
     out = np.empty((len(times), n, n))

@@ -168,3 +168,33 @@ def test_the_nees_bound_is_the_bonferroni_chi_square_quantile():
         x = nees_bound(n)
         tail = math.erfc(math.sqrt(x / 2)) + math.sqrt(2 * x / math.pi) * math.exp(-x / 2)
         assert tail == pytest.approx(NEES_ALPHA / n, rel=1e-9)
+
+
+def test_the_drift_model_carries_scale_factor_through_a_turn():
+    """A platform at rest turning at a constant yaw rate w: a gyro z scale factor s gives a
+    heading error s w t, an accelerometer z scale factor s' a vertical velocity error s' g t
+    (Earth rate and the vertical channel's instability: below 1e-3 of it in 20 s)."""
+    from imusim import earth
+    from imusim.roundtrip import predict_drift_covariance
+
+    rate, sigma_g, sigma_a, lat = 0.3, 1e-3, 2e-3, 0.7
+    t = np.arange(0.0, 20.25, 0.25)
+    g = float(earth.normal_gravity(lat, 0.0))
+    zero = np.zeros_like(t)
+    truth = {"t": t, "lat": zero + lat, "lon": zero, "alt": zero, "v_n": zero, "v_e": zero,
+             "v_d": zero, "q_w": np.cos(rate * t / 2), "q_x": zero, "q_y": zero,
+             "q_z": np.sin(rate * t / 2), "f_x": zero, "f_y": zero, "f_z": zero - g,
+             "w_x": zero, "w_y": zero, "w_z": zero + rate}  # fmt: skip
+    P0 = np.zeros((39, 39))
+    P0[21 + 8, 21 + 8] = sigma_a**2  # E_a[2, 2], the state's entries row by row after 21
+    P0[30 + 8, 30 + 8] = sigma_g**2  # E_g[2, 2]
+    times = np.array([5.0, 10.0, 20.0])
+    inf = np.full(3, np.inf)
+    # Without and with the running integrals of f and w (sparse_truth's), which give the
+    # steps' mean rates.
+    integrals = {f"int_{q}_{c}": zero for q in "fw" for c in "xyz"}
+    integrals.update({"int_f_z": -g * t, "int_w_z": rate * t})
+    for table in (truth, {**truth, **integrals}):
+        P = predict_drift_covariance(table, P0, np.zeros((12, 12)), inf, inf, times)
+        assert np.sqrt(P[:, 8, 8]) == pytest.approx(sigma_g * rate * times, rel=1e-3)
+        assert np.sqrt(P[:, 5, 5]) == pytest.approx(sigma_a * g * times, rel=1e-3)

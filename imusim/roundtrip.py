@@ -5,8 +5,9 @@
    generator, whatever IMU errors the dataset carries.
 2. **The real IMU's free-inertial drift**: the ``imu`` table integrated the same way drifts away
    from the truth; its errors at a few times are set against the 1-sigma that the error-state
-   model (:mod:`imusim.errorstate`) predicts from the dataset's own error parameters, with the
-   normalized estimation error squared (NEES) of each block against its chi-square bound.
+   model (:mod:`imusim.errorstate`) predicts from the dataset's own error parameters (with the
+   turn-on biases and the scale-factor-and-misalignment matrices as 24 constant states), with
+   the normalized estimation error squared (NEES) of each block against its chi-square bound.
 
 Each fact gets a verdict.  The round trip passes when every worst error is within
 :func:`round_trip_bounds` (per method, scaled with the duration and, below 100 Hz, the rate);
@@ -63,7 +64,7 @@ _BLOCKS = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6
 #: The round trip's bound for one hour at BOUND_RATE_HZ or faster, per method [m, m, m/s,
 #: rad].  The reference's is the requirement, about 7,000 times what drive_1h reaches;
 #: the strapdown's (increments only, two-sample coning and sculling) is set ten times above its
-#: worst shipped profile at 10 Hz once scaled (docs/design.md, "The round trip's verdict").
+#: worst shipped profile at 10 Hz once scaled (docs/design.md: The verdicts of imusim verify).
 ROUND_TRIP_BOUND_1H = {
     "reference": {
         "horizontal_m": 1e-4,

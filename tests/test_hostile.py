@@ -357,9 +357,30 @@ def test_a_run_with_too_many_epochs_is_refused(in_tmp):
 
 
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
-def test_profile_from_dev_zero_is_read_only_up_to_the_limit(in_tmp):
-    assert_refused(cli("generate", "--profile", "/dev/zero", "--out", "o"), "/dev/zero", "1 MiB")
+def test_profile_from_dev_zero_is_refused_without_reading(in_tmp):
+    # A device is never read, however little: only a regular file is a profile.
+    assert_refused(
+        cli("generate", "--profile", "/dev/zero", "--out", "o"), "/dev/zero", "character device"
+    )
     assert listing(in_tmp) == {}
+
+
+def test_a_profile_over_the_limit_is_refused(in_tmp):
+    big = in_tmp / "big.yaml"
+    big.write_bytes(b"# " + b"x" * (1 << 20) + b"\n")
+    before = listing(in_tmp)
+    assert_refused(cli("generate", "--profile", str(big), "--out", "o"), "big.yaml", "1 MiB")
+    assert listing(in_tmp) == before
+
+
+def test_a_profile_fifo_is_refused_without_waiting_for_a_writer(in_tmp):
+    fifo = in_tmp / "p.yaml"
+    os.mkfifo(fifo)
+    before = listing(in_tmp)
+    # No writer ever opens the FIFO: a blocking open would hang here, so the refusal itself
+    # shows that the reader never waits.
+    assert_refused(cli("generate", "--profile", str(fifo), "--out", "o"), "p.yaml", "FIFO")
+    assert listing(in_tmp) == before
 
 
 def test_empty_paths_are_refused(in_tmp):

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import functools
+import importlib
 import os
+import pkgutil
 from pathlib import Path
 
+import hypothesis.internal
 import pytest
 from hypothesis import settings
 
@@ -15,6 +18,30 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+
+def _import_hypothesis_engine() -> None:
+    """Import all of hypothesis' engine now, while pytest collects, not in the first test.
+
+    hypothesis is a pytest plugin, so pytest's assertion rewriter rewrites every hypothesis module
+    when it is first imported, parsing its source with ``ast.parse`` (no cached rewrite when
+    bytecode is not written, or on a fresh checkout).  The engine imports some modules only
+    while it runs a test (``conjecture.optimiser`` in the target phase, others when shrinking or
+    explaining a failure), so the session's first ``@given`` test (``test_ecef_round_trip``)
+    parsed them deep in its call stack, after earlier tests had left worker threads and
+    finalizable objects behind; CPython 3.11.7's AST constructor keeps its recursion counter in
+    shared state (gh-106905), and a parse re-entered meanwhile fails the outer one with
+    ``SystemError: AST constructor recursion depth mismatch``.  Imported here, in one thread and
+    a shallow stack, no test imports (and parses) hypothesis code any more.
+    """
+    for module in pkgutil.walk_packages(hypothesis.internal.__path__, "hypothesis.internal."):
+        try:
+            importlib.import_module(module.name)
+        except ImportError:  # an optional integration of another hypothesis version
+            pass
+
+
+_import_hypothesis_engine()
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAJECTORIES = ROOT / "imusim" / "profiles"

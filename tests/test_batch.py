@@ -15,6 +15,7 @@ import numpy as np
 import pyarrow.dataset as pads
 import pytest
 from click.testing import CliRunner
+from processes import wait_for_exit
 
 from imusim.batch import (
     BATCH_FILE,
@@ -240,7 +241,7 @@ def test_resume_after_a_killed_batch(tmp_path):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         # Killed while run 2 is being written: runs 0 and 1 are complete, the last is not.
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 300  # a hang guard: two runs take seconds
         while not (out.is_dir() and any(p.name.startswith(".run=00002.") for p in out.iterdir())):
             assert proc.poll() is None, "the batch ended before it could be killed"
             assert time.monotonic() < deadline
@@ -268,7 +269,7 @@ def test_sigterm_stops_the_workers_and_leaves_no_partial_run(tmp_path):
     cmd = [sys.executable, "-m", "imusim.cli", "generate", "--profile", "car", "--imu", "tactical",
            "--duration", "60", "--runs", "40", "--jobs", "2", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # a hang guard: two runs take seconds
     while not (out / run_name(1) / "manifest.json").exists():
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.01)
@@ -276,12 +277,11 @@ def test_sigterm_stops_the_workers_and_leaves_no_partial_run(tmp_path):
         ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
     ).stdout.split()
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=300)  # a hang guard
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "Traceback" not in err
-    time.sleep(0.2)
-    for pid in children:  # the pool's workers were terminated and reaped
-        assert not Path(f"/proc/{pid}").exists(), f"worker {pid} outlived the batch"
+    # The pool's workers were terminated: wait for their ends (an event, not a delay).
+    assert wait_for_exit([int(pid) for pid in children], hang_guard_s=60) == []
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
     for i in _run_folders_of(out):
         check_dataset(out / run_name(i))

@@ -80,6 +80,9 @@ import pyarrow
 import pyarrow.parquet as pq
 import pytest
 
+# At collection, not inside a test: pytest rewrites (parses) imusim's modules on first import.
+from imusim.pipeline import generate
+
 ROOT = Path(__file__).resolve().parent
 REFERENCE_PATH = ROOT / "data" / "shipped_reference.json"
 TRAJECTORIES = ROOT.parent / "imusim" / "profiles"
@@ -113,8 +116,6 @@ def generate_runs(base: Path, labels=None, workers=None) -> Path:
 
     The plain writer settings (``compression="none"``) are those of the original record.
     """
-    from imusim.pipeline import generate
-
     for label, name, grade, seed in RUNS:
         if labels is None or label in labels:
             generate(TRAJECTORIES / f"{name}.yaml", base / label, seed=seed, imu=grade,
@@ -342,7 +343,8 @@ def perturb_math(ulps: int, seed: int = 1) -> None:
 
     A stand-in for another CPU's kernels or another libm (all accurate to a few ulps).  Exact
     results (0, +-1) and non-finite ones are left alone: every implementation gets those
-    right.  Call before imusim is imported.
+    right.  imusim looks ``np.sin`` and ``math.exp`` up at each call, so they see the
+    replacements however early they were imported.
     """
     rng = np.random.default_rng(seed)
 

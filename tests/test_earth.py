@@ -1,7 +1,10 @@
 """The Earth model against closed forms and geometry computed independently."""
 
+import sys
+
 import numpy as np
-from hypothesis import given, settings
+import pytest
+from hypothesis import Phase, given, settings, target
 from hypothesis import strategies as st
 
 from imusim import earth
@@ -39,6 +42,33 @@ def test_ecef_round_trip(lat, lon, alt):
     assert abs(la[0] - lat) < 1e-14
     assert abs(lo[0] - lon) < 1e-14
     assert abs(h[0] - alt) < 1e-8
+
+
+def test_a_hypothesis_run_imports_no_module():
+    """A run that generates, targets, shrinks and explains imports nothing.
+
+    The guard of conftest's ``_import_hypothesis_engine``: pytest rewrites (parses) every
+    hypothesis module it imports, and a parse inside a test's deep stack is what failed
+    ``test_ecef_round_trip``, the session's first ``@given`` test, on CPython 3.11.7.
+    """
+    before = set(sys.modules)
+    every_phase = settings(max_examples=100, deadline=None, database=None, phases=tuple(Phase))
+
+    @every_phase
+    @given(st.floats(0.0, 1.0))
+    def passes(x):
+        target(x)  # the target phase (hypothesis' optimiser)
+        assert x <= 1.0
+
+    @every_phase
+    @given(st.floats(0.0, 1.0))
+    def fails_above_half(x):
+        assert x < 0.5  # shrink and explain
+
+    passes()
+    with pytest.raises(AssertionError):
+        fails_above_half()
+    assert sorted(m for m in set(sys.modules) - before if "hypothesis" in m) == []
 
 
 @settings(max_examples=30, deadline=None)

@@ -15,16 +15,18 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import TRAJECTORIES
+from processes import wait_for, wait_for_exit
 from strategies import BASE_PROFILE
 
 from imusim.cli import main
+from imusim.inverse import _lobatto_points, _shortest_piece, ideal_imu
+from imusim.pipeline import generate
 from imusim.profile import ProfileError, load_profile, profile_from_dict, profile_from_text
 from imusim.trajectory import build_trajectory
 
@@ -118,41 +120,54 @@ def _children(pid: int) -> set[int]:
     return out
 
 
-def _alive(pid: int) -> bool:
+def _running_a_task(pid: int) -> bool:
+    """Whether pool worker ``pid`` has run its initializer and read a task from the pool.
+
+    The initializer (:func:`imusim.interrupt.worker_signals`) makes the worker ignore SIGINT,
+    which ``SigIgn`` in /proc/PID/status shows; a forked process starts with no bytes read
+    (``rchar`` in /proc/PID/io), and the worker reads nothing before its first task, which it
+    can only get once the parent has called ``imap_unordered``, inside the ``try`` whose
+    ``finally`` terminates the pool.  Both together: the pool is fully up and working.
+    """
     try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        status = Path(f"/proc/{pid}/status").read_text()
+        io = Path(f"/proc/{pid}/io").read_text()
     except OSError:
         return False
-    return state not in ("Z", "X")  # a zombie has ended; only its exit status is left
+    ignored = int(next(ln for ln in status.splitlines() if ln.startswith("SigIgn:")).split()[1], 16)
+    read = int(next(ln for ln in io.splitlines() if ln.startswith("rchar:")).split()[1])
+    return bool(ignored & (1 << (signal.SIGINT - 1))) and read > 0
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.skipif(not Path("/proc/self/io").exists(), reason="needs /proc")
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="analyze uses a pool with 2+ cores only")
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupting_analyze_terminates_its_pool_workers(tmp_path, signum):
+    """The signal arrives while the pool works (an event, not a delay: see _running_a_task)."""
     cmd = [sys.executable, "-m", "imusim.cli", "analyze", "--profile",
            str(TRAJECTORIES / "static.yaml"), "--runs", "10000", "--duration", "60"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        workers: set[int] = set()
-        deadline = time.monotonic() + 120  # a safety net against a hang, not a timing check
-        while len(workers) < 2 and proc.poll() is None and time.monotonic() < deadline:
-            workers |= _children(proc.pid)
-            time.sleep(0.05)
-        assert len(workers) >= 2, "the pool did not start"
+        wait_for(
+            lambda: (
+                proc.poll() is not None
+                or len([w for w in _children(proc.pid) if _running_a_task(w)]) >= 2
+            ),
+            "two pool workers running tasks",
+            hang_guard_s=300,
+        )
+        assert proc.poll() is None, proc.communicate()[1].decode()
+        workers = _children(proc.pid)
         proc.send_signal(signum)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=300)  # a hang guard
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode != 0
+    assert proc.returncode == 128 + signum, (proc.returncode, err.decode())
     assert b"Traceback" not in err, err.decode()
-    # The parent reaps its workers before it exits; give the kernel a moment to clear them.
-    deadline = time.monotonic() + 30
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not [w for w in workers if _alive(w)], "pool workers outlived analyze"
+    # The parent terminates and joins its workers before it exits; wait for their ends.
+    assert wait_for_exit(workers, hang_guard_s=60) == [], "pool workers outlived analyze"
 
 
 # --------------------------------------------------------------------------------------------
@@ -225,7 +240,6 @@ def test_a_derived_segment_shorter_than_a_microsecond_is_refused():
 def test_a_piece_a_few_ulp_long_is_left_out_and_the_imu_stays_finite():
     # change / accel - ramp = 1 ulp of 1: the constant-acceleration part is 2.2e-16 s long,
     # which t = 13 + ... cannot represent (a zero-length piece, ZeroDivisionError before).
-    from imusim.inverse import ideal_imu
 
     accel = 10.0 / (1.0 + 2.0**-52)
     assert 10.0 / accel - 1.0 > 0.0
@@ -239,7 +253,6 @@ def test_a_piece_a_few_ulp_long_is_left_out_and_the_imu_stays_finite():
 
 
 def test_inverse_takes_zero_length_pieces():
-    from imusim.inverse import _lobatto_points, _shortest_piece
 
     assert _shortest_piece(np.array([0.0, 13.0, 13.0, 14.0])) == 1.0
     assert _shortest_piece(np.array([0.0, 0.0])) == 0.0
@@ -248,7 +261,6 @@ def test_inverse_takes_zero_length_pieces():
 
 
 def test_allan_plot_format_is_checked_before_computing(in_tmp):
-    from imusim.pipeline import generate
 
     out = generate(profile_from_dict(profile_dict(STATIC)), in_tmp / "s")
     before = listing(in_tmp)
@@ -357,8 +369,11 @@ def test_a_run_with_too_many_epochs_is_refused(in_tmp):
 
 
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
-def test_profile_from_dev_zero_is_read_only_up_to_the_limit(in_tmp):
-    assert_refused(cli("generate", "--profile", "/dev/zero", "--out", "o"), "/dev/zero", "1 MiB")
+def test_profile_from_dev_zero_is_refused_unread(in_tmp):
+    # imusim.userfiles reads regular files only: an endless device is refused before a read.
+    assert_refused(
+        cli("generate", "--profile", "/dev/zero", "--out", "o"), "/dev/zero", "regular file"
+    )
     assert listing(in_tmp) == {}
 
 
@@ -416,7 +431,6 @@ def test_help_and_version_still_work():
 
 
 def test_profile_source_does_not_depend_on_the_working_directory(tmp_path, monkeypatch):
-    from imusim.pipeline import generate
 
     (tmp_path / "sub").mkdir()
     path = write_profile(tmp_path, STATIC, "still.yaml")
@@ -437,7 +451,6 @@ def test_profile_source_does_not_depend_on_the_working_directory(tmp_path, monke
 
 
 def test_profile_sha256_follows_an_imu_override(tmp_path):
-    from imusim.pipeline import generate
 
     path = write_profile(tmp_path, STATIC, "still.yaml")
     out = generate(path, tmp_path / "g", imu_grade="consumer", rate_hz=5)

@@ -144,16 +144,21 @@ def test_signal_mid_write_leaves_nothing(tmp_path, signum, replace):
 
 
 def test_repeated_ctrl_c_leaves_nothing(tmp_path):
-    """Impatient Ctrl-C: the later ones land while the first one's cleanup runs."""
+    """Impatient Ctrl-C: the later ones land while the first one's cleanup runs.
+
+    After the first, one more Ctrl-C every 2 ms until the process has ended (the wait is on its
+    exit), so later ones land all through the cleanup, however long it takes on this machine.
+    """
     out = tmp_path / "new" / "car"
     proc = _start(out)
     _wait_mid_write(proc, out.parent)
-    for _ in range(6):
+    deadline = time.monotonic() + WAIT_S  # a hang guard
+    while proc.poll() is None and time.monotonic() < deadline:
         try:
             proc.send_signal(signal.SIGINT)
-        except ProcessLookupError:
-            break
-        time.sleep(0.003)
+            proc.wait(timeout=0.002)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            pass
     _, err = _finish(proc)
     # A Ctrl-C that lands in the last moments of the interpreter's exit, after Python has reset
     # the handlers, ends it by SIGINT itself: the same status 130 to a shell, after the cleanup.

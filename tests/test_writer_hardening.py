@@ -19,7 +19,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -484,9 +483,17 @@ def test_replaced_dataset_is_kept_when_its_successor_is_missing(tmp_path, caplog
 
 
 def _send_self(signum):
-    os.kill(os.getpid(), signum)
-    # Python runs the handler at the next bytecode boundary; give it one.
-    time.sleep(0)
+    """Deliver ``signum`` to this thread and run its Python handler before returning.
+
+    ``signal.raise_signal`` raises the signal in the calling thread, whose C handler records
+    it at once, and then runs the Python handlers itself: the signal has been handled (raised,
+    or deferred by the writer's guard) exactly here, at the moment the test chose.  A
+    ``kill(getpid())`` instead may reach another thread of the process (the writer has several)
+    and be acted on at some later bytecode, after the moment under test has passed.  Python
+    runs handlers only in the main thread, so the hook must be called there.
+    """
+    assert threading.current_thread() is threading.main_thread(), "the hook runs in a thread"
+    signal.raise_signal(signum)
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGHUP"), reason="POSIX signals")

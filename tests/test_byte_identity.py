@@ -318,16 +318,21 @@ def _cpu_model() -> str:
     return models[0] if models else ""
 
 
-def _cpu_features() -> dict:
-    from numpy._core import _multiarray_umath as umath
+def _umath():
+    """numpy's C core, which says what the CPU has and which SIMD targets numpy dispatches to."""
+    try:
+        from numpy._core import _multiarray_umath as umath  # numpy 2
+    except ImportError:  # pragma: no cover - numpy 1
+        from numpy.core import _multiarray_umath as umath
+    return umath
 
-    return dict(umath.__cpu_features__)
+
+def _cpu_features() -> dict:
+    return dict(_umath().__cpu_features__)
 
 
 def _dispatch_targets() -> list[str]:
-    from numpy._core import _multiarray_umath as umath
-
-    return list(umath.__cpu_dispatch__)
+    return list(_umath().__cpu_dispatch__)
 
 
 _NUMPY_TRANSCENDENTAL = (

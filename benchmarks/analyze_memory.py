@@ -1,4 +1,4 @@
-"""Peak memory of ``imusim analyze`` against the number of Monte Carlo runs (issue 13).
+"""Peak memory of ``imusim analyze`` against the number of Monte Carlo runs.
 
 The runs are reduced as they finish (Welford's running moments), so the peak RSS must not grow
 with ``--runs``.  Each measurement is a fresh ``python -c`` that runs :func:`imusim.montecarlo.

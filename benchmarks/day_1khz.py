@@ -1,4 +1,4 @@
-"""A day at 1 kHz (issue 13): 86.4 million epochs, time, peak memory and size on disk.
+"""A day at 1 kHz: 86.4 million epochs, time, peak memory and size on disk.
 
 The profile is the shipped ``drive_1h`` driven 24 times in a row (it ends parked where it
 started its speed profile, so the segments repeat as they are), at ``--rate`` (1000 Hz) with the

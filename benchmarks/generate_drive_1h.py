@@ -8,7 +8,7 @@ child's maximum resident set size.  The floors are measured in the same run, on 
   360,001 rows) through the same dataset writer (threads, sha256, manifest, atomic rename).
 
 Usage: ``python benchmarks/generate_drive_1h.py [--repeat N] [--rate HZ] [--imu GRADE]
-[--no-verify]``; issue 13's 1 kHz row is ``--rate 1000 --imu tactical``.  No timing here is
+[--no-verify]``; the 1 kHz row is ``--rate 1000 --imu tactical``.  No timing here is
 asserted anywhere: the tests check correctness, this script reports speed.
 """
 

@@ -1,4 +1,4 @@
-"""All the cores for one run (issue 13): serial against parallel truth windows.
+"""All the cores for one run: serial against parallel truth windows.
 
 ``imusim.pipeline.generate(..., workers=W)`` evaluates the truth windows (``inverse.truth_window``,
 most of a run's time) in W forked worker processes ahead of the sensors, or in W threads where

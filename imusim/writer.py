@@ -94,7 +94,7 @@ def registered_conventions() -> dict[str, Any]:
 # Float64 mantissas of smooth or noisy signals are incompressible to byte-oriented codecs; only
 # constant columns (biases switched off) shrink, and at ~1.7x the write time.
 #
-# Issue 13 measured the real tables instead (benchmarks/parquet_codecs.py: 180 s of drive_1h,
+# The real tables were measured instead (benchmarks/parquet_codecs.py: 180 s of drive_1h,
 # tactical IMU, truth 32 and imu 13 float64 columns, best of 3, same machine): stored
 # BYTE_STREAM_SPLIT, the sign/exponent and high mantissa bytes of smooth signals become long
 # runs that a codec does find.  Size and write time against no compression:

@@ -1,4 +1,4 @@
-"""Monte Carlo batches (issue 13): Hive-partitioned runs, seeds, resume, the same bytes anywhere."""
+"""Monte Carlo batches: Hive-partitioned runs, seeds, resume, the same bytes anywhere."""
 
 from __future__ import annotations
 

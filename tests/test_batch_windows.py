@@ -1,4 +1,4 @@
-"""All the cores for one run (issue 13): truth windows computed ahead, same bytes.
+"""All the cores for one run: truth windows computed ahead, same bytes.
 
 The windows are computed in forked worker processes into shared memory, or in threads
 (:mod:`imusim.windows`); every test that does not depend on the mode runs in both.

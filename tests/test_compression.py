@@ -1,4 +1,4 @@
-"""The Parquet codec (issue 13): smaller files, the same values for every reader."""
+"""The Parquet codec: smaller files, the same values for every reader."""
 
 from __future__ import annotations
 

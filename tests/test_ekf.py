@@ -1,5 +1,5 @@
 """The reference GNSS/INS filter proves the data consistent: its ANEES over 50 Monte Carlo runs
-lies inside the chi-square bounds (issue 14).
+lies inside the chi-square bounds.
 
 The runs are the shipped city drive (car.yaml) cut to its first 180 s, at 20 Hz, with 1 Hz
 GNSS and a 60 s outage [60, 120) s.  Why that keeps the test meaningful:

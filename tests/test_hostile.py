@@ -1,4 +1,4 @@
-"""Careless or hostile input (issue 9): refused in one paragraph, exit 2, nothing written.
+"""Careless or hostile input: refused in one paragraph, exit 2, nothing written.
 
 Each class of bad input that once gave a traceback, a hang, an unbounded run or a silently wrong
 dataset has a case here.  The promise (docs/errors.md): exit status 2, one line ``error: ...``

@@ -1,4 +1,4 @@
-"""The error-state model against Monte Carlo runs of the generated data (issue 5's proof).
+"""The error-state model against Monte Carlo runs of the generated data (the model's proof).
 
 The chi-square bound for the sample sigma of N runs: s / sigma has standard deviation about
 1 / sqrt(2 (N - 1)), 5% for 200 runs, so +-10% is two standard deviations; 15% leaves 5% for

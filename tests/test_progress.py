@@ -1,4 +1,4 @@
-"""Progress bars (issue 13): on a terminal's stderr only; silent with --quiet, --json or a pipe."""
+"""Progress bars: on a terminal's stderr only; silent with --quiet, --json or a pipe."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """imusim score: errors against the truth, the truth between epochs, NEES and its bounds, the
-solution formats and the one-paragraph refusals (issue 14)."""
+solution formats and the one-paragraph refusals."""
 
 from __future__ import annotations
 

@@ -1,11 +1,12 @@
 """Peak memory of ``imusim analyze`` against the number of Monte Carlo runs.
 
 The runs are reduced as they finish (Welford's running moments), so the peak RSS must not grow
-with ``--runs``.  Each measurement is a fresh ``python -c`` that runs :func:`imusim.montecarlo.
+with ``--runs``.  Each measurement is a fresh ``python -c`` that runs
+:func:`imusim.analysis.montecarlo.
 analyze` on the shipped car profile over ``--duration`` seconds with the tactical IMU, and
 reports its own peak RSS (the parent: the reduction) and the largest peak of its worker
 processes (``RUSAGE_CHILDREN``).  The floor is the same measurement at 100 runs, in the same
-invocation; the maximum of ``--runs`` is :data:`imusim.montecarlo.MAX_RUNS` (1,000,000).
+invocation; the maximum of ``--runs`` is :data:`imusim.analysis.montecarlo.MAX_RUNS` (1,000,000).
 
 Run ``python benchmarks/analyze_memory.py [--duration 10] [--runs 100 1000 10000 100000]``.
 """
@@ -23,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
 import json, resource, sys, time
-from imusim.montecarlo import analyze
+from imusim.analysis.montecarlo import analyze
 from imusim.pipeline import resolve
 profile, _ = resolve("car")
 t0 = time.perf_counter()

@@ -41,7 +41,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import imusim
-    from imusim.dataset import load
+    from imusim.dataset.read import load
     from imusim.pipeline import resolve
     from imusim.pytest_plugin import DatasetCache
 

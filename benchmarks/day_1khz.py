@@ -45,7 +45,7 @@ print(json.dumps({"elapsed_s": time.perf_counter() - t0,
 
 def day_profile(hours: int, folder: Path) -> Path:
     """drive_1h repeated ``hours`` times, as a profile file in ``folder``."""
-    hour = yaml.safe_load((ROOT / "imusim" / "profiles" / "drive_1h.yaml").read_text())
+    hour = yaml.safe_load((ROOT / "trajectories" / "drive_1h.yaml").read_text())
     day = dict(hour, segments=hour["segments"] * hours)
     day["description"] = f"drive_1h driven {hours} times in a row"
     path = folder / "day.yaml"

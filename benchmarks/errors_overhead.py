@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-PROFILE = ROOT / "imusim" / "profiles" / "drive_1h.yaml"
+PROFILE = ROOT / "trajectories" / "drive_1h.yaml"
 GRADES = ("tactical", "consumer", "navigation")
 
 
@@ -44,7 +44,7 @@ def _injector_alone(grade: str, n: int, chunk: int = 40_000) -> float:
     """Seconds the injector takes for n epochs of (random) ideal IMU data, best of 3."""
     import numpy as np
 
-    from imusim.dataset import IMU_COLUMNS, TRUTH_COLUMNS
+    from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS
     from imusim.sensors.imu import ImuErrors, resolve_imu
 
     rng = np.random.default_rng(0)

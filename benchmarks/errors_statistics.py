@@ -25,12 +25,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from imusim import allan  # noqa: E402
-from imusim.dataset import IMU_COLUMNS, TRUTH_COLUMNS  # noqa: E402
+from imusim.analysis import allan  # noqa: E402
+from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS  # noqa: E402
+from imusim.motion.trajectory import build_trajectory  # noqa: E402
 from imusim.pipeline import dataset_chunks  # noqa: E402
-from imusim.profile import load_profile  # noqa: E402
+from imusim.profile.model import load_profile  # noqa: E402
 from imusim.sensors import imu as err  # noqa: E402
-from imusim.trajectory import build_trajectory  # noqa: E402
 
 DEG = math.pi / 180.0
 G0 = 9.80665
@@ -53,7 +53,7 @@ def _zero_run(spec, rate, n, seed):
 
 def _static(spec, seed=1):
     """One hour at rest (static.yaml) through the pipeline: imu - truth columns."""
-    prof = load_profile(ROOT / "imusim" / "profiles" / "static.yaml")
+    prof = load_profile(ROOT / "trajectories" / "static.yaml")
     traj = build_trajectory(prof)
     p = err.resolve_imu(spec.get("grade"), spec.get("accelerometer"), spec.get("gyroscope"))
     sensor = err.ImuErrors(p, seed, 100.0)

@@ -12,8 +12,8 @@ machine:
 * ``import floor``: a fresh interpreter that imports the export and its libraries;
 
 * ``read floor``: reading the columns the exports read, row group by row group
-  (:func:`imusim.dataset.iter_row_groups`), and nothing else;
-* ``check floor``: :func:`imusim.dataset.check_dataset`, which every export runs first;
+  (:func:`imusim.dataset.read.iter_row_groups`), and nothing else;
+* ``check floor``: :func:`imusim.dataset.read.check_dataset`, which every export runs first;
 * ``rosbags write floor``: as many ready-made 324-byte messages as the bag holds, handed to the
   rosbags MCAP writer one by one (the per-message cost no exporter can avoid).
 
@@ -34,7 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-PROFILE = ROOT / "imusim" / "profiles" / "drive_1h.yaml"
+PROFILE = ROOT / "trajectories" / "drive_1h.yaml"
 LIMIT_MIB = 500.0
 
 # Each child prints one JSON line: its own wall time and peak RSS.
@@ -48,12 +48,12 @@ print(json.dumps({"s": time.perf_counter() - started,
 """
 
 EXPORT = """
-from imusim.export import export
+from imusim.formats import export
 export(sys.argv[1], sys.argv[2], sys.argv[3], quiet=True, **json.loads(sys.argv[4]))
 """
 
 IMPORTS = """
-import imusim.export, imusim.export.rosbag2, imusim.export.euroc, imusim.dataset
+import imusim.formats, imusim.formats.rosbag2, imusim.formats.euroc, imusim.dataset.read
 import numpy, pyarrow.parquet, pyarrow.csv, rosbags.rosbag2, rosbags.typesys
 """
 
@@ -67,7 +67,7 @@ imusim.generate(profile, sys.argv[2], rate_hz=float(sys.argv[3]), imu=sys.argv[4
 """
 
 READ = """
-from imusim.dataset import iter_row_groups
+from imusim.dataset.read import iter_row_groups
 n = 0
 for name, cols in (("imu", None), ("truth", None)):
     for group in iter_row_groups(sys.argv[1], name, cols):
@@ -75,7 +75,7 @@ for name, cols in (("imu", None), ("truth", None)):
 """
 
 CHECK = """
-from imusim.dataset import check_dataset
+from imusim.dataset.read import check_dataset
 check_dataset(sys.argv[1])
 """
 

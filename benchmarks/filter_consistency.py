@@ -30,10 +30,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from imusim import filter as ekf  # noqa: E402
-from imusim import score as sc  # noqa: E402
+from imusim.analysis import filter as ekf  # noqa: E402
+from imusim.analysis.score import score as sc  # noqa: E402
 
-CAR = yaml.safe_load((ROOT / "imusim" / "profiles" / "car.yaml").read_text())
+CAR = yaml.safe_load((ROOT / "trajectories" / "car.yaml").read_text())
 NO_SCALE = {"scale_factor_ppm": 0.0, "misalignment_mrad": 0.0}
 
 
@@ -118,16 +118,16 @@ GRADES = ("consumer", "automotive", "industrial", "tactical", "navigation")
 def table(runs, duration_s, processes):
     """Every shipped profile with GNSS x every grade, as shipped: ANEES per block and its
     bounds chi2.ppf(0.025 / 0.975, 3 N) / N."""
-    from imusim.profiles import names as shipped
+    from imusim.profile.shipped import names as shipped
 
     names = [n for n in shipped() if "gnss" in yaml.safe_load(
-        (ROOT / "imusim" / "profiles" / f"{n}.yaml").read_text())]  # fmt: skip
+        (ROOT / "trajectories" / f"{n}.yaml").read_text())]  # fmt: skip
     print(f"{runs} runs of {duration_s:g} s per row, 100 Hz as shipped")
     print("| profile | grade | position | velocity | attitude | 95% bounds | verdict |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name in names:
         for grade in GRADES:
-            prof = yaml.safe_load((ROOT / "imusim" / "profiles" / f"{name}.yaml").read_text())
+            prof = yaml.safe_load((ROOT / "trajectories" / f"{name}.yaml").read_text())
             prof["imu"] = {"grade": grade}
             res = ekf.monte_carlo(prof, runs, processes=processes, duration_s=duration_s)
             c = res["filter"].summary["consistency"]

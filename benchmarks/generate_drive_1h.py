@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-PROFILE = ROOT / "imusim" / "profiles" / "drive_1h.yaml"
+PROFILE = ROOT / "trajectories" / "drive_1h.yaml"
 
 
 def _run(cmd):
@@ -52,8 +52,8 @@ def main() -> None:
 
     from parquet_floor import parquet_floor
 
+    from imusim.motion.trajectory import build_trajectory
     from imusim.pipeline import resolve
-    from imusim.trajectory import build_trajectory
 
     profile, _ = resolve(PROFILE, args.rate)
     epochs = build_trajectory(profile).n_epochs(args.rate)

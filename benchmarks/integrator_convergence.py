@@ -4,7 +4,8 @@ Prints two tables.
 
 1. **Cost**: ``imusim verify`` on drive_1h at 100 Hz in fresh processes, best of ``--repeat``:
    wall and CPU time, peak resident memory.  ``--baseline FILE`` also times a previous
-   ``imusim/mechanization.py`` (e.g. ``git show HEAD:imusim/mechanization.py > before.py``) in
+   ``imusim/nav/mechanization.py`` (e.g. ``git show HEAD:imusim/nav/mechanization.py > before.py``)
+   in
    place of the current one, on the same dataset in the same run, alternating.
 2. **Convergence**: the worst horizontal and vertical position [m], velocity [m/s] and attitude
    [rad] error of ``imusim verify`` (the truth's ideal IMU flown back to the truth) against the
@@ -56,12 +57,12 @@ ROUNDING = dict(zip(KEYS, (5e-9, 2e-8, 3e-11, 2.5e-14), strict=True))
 #: Runs ``imusim verify DIR --json`` with the mechanization module from FILE (argv 1, 2).
 _CHILD = """
 import importlib.util, sys
-spec = importlib.util.spec_from_file_location("imusim.mechanization", sys.argv[1])
+spec = importlib.util.spec_from_file_location("imusim.nav.mechanization", sys.argv[1])
 module = importlib.util.module_from_spec(spec)
-sys.modules["imusim.mechanization"] = module
+sys.modules["imusim.nav.mechanization"] = module
 spec.loader.exec_module(module)
 import imusim
-imusim.mechanization = module
+imusim.nav.mechanization = module
 from imusim.cli import main
 main(["verify", sys.argv[2], "--json"])
 """
@@ -71,8 +72,8 @@ def _verify(path, quadratic=False):
     """verify --json in this process; with the quadratic rebuild alone if asked."""
     from click.testing import CliRunner
 
-    from imusim import mechanization as mech
     from imusim.cli import main
+    from imusim.nav import mechanization as mech
 
     mech._QUADRATIC_ONLY = quadratic
     try:
@@ -94,7 +95,7 @@ def _dataset(name, rate, tmp):
         return AnalyticDrive(3600.0, roll_power=5 if name == "analytic" else 1).write(out, rate)
     import imusim
 
-    profile = ROOT / "imusim" / "profiles" / f"{name}.yaml"
+    profile = ROOT / "trajectories" / f"{name}.yaml"
     return imusim.generate(profile, out, rate_hz=rate, imu="ideal", force=True)
 
 
@@ -126,7 +127,7 @@ def main() -> None:
         "--profiles", default="car,aircraft,calibration,static,drive_1h,analytic,analytic_jumps"
     )
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--baseline", type=Path, help="a previous imusim/mechanization.py to time")
+    ap.add_argument("--baseline", type=Path, help="a previous imusim/nav/mechanization.py to time")
     ap.add_argument("--keep", type=Path, help="folder for the datasets (kept; reused)")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
@@ -138,7 +139,7 @@ def main() -> None:
         # includes what it inherited at the fork.
         path = tmp / "drive_1h_100"
         if not (path / "manifest.json").exists():
-            profile = ROOT / "imusim" / "profiles" / "drive_1h.yaml"
+            profile = ROOT / "trajectories" / "drive_1h.yaml"
             gen = [sys.executable, "-m", "imusim.cli", "generate", "--profile", str(profile),
                    "--rate", "100", "--imu", "ideal", "--out", str(path), "--force"]  # fmt: skip
             _run(gen)

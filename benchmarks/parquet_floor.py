@@ -1,4 +1,4 @@
-"""The write floor: how long :func:`imusim.dataset.write_dataset` takes for data already in memory.
+"""The write floor: how long :func:`imusim.dataset.writer.write_dataset` takes for data in memory.
 
 The generator cannot write a dataset faster than this, so its end-to-end time is measured against
 it. The tables are random float64 (incompressible, like real sensor data) of the sizes of a real
@@ -23,9 +23,9 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script from a checkout: find the package beside us
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from imusim import dataset as ds  # noqa: E402
-from imusim.contract import Column, Table  # noqa: E402
-from imusim.writer import registered_tables  # noqa: E402
+from imusim.core.contract import Column, Table  # noqa: E402
+from imusim.dataset import read as ds  # noqa: E402
+from imusim.dataset.writer import registered_tables  # noqa: E402
 
 
 def _columns(table: str, n_cols: int) -> tuple[list[str], Table]:
@@ -46,7 +46,7 @@ def parquet_floor(
     chunk_rows: int = 36_000,
     seed: int = 0,
 ) -> float:
-    """Time one :func:`~imusim.dataset.write_dataset` of random float64 tables.
+    """Time one :func:`~imusim.dataset.read.write_dataset` of random float64 tables.
 
     Parameters
     ----------

@@ -3,7 +3,7 @@
 ``imusim.simulate(profile)`` runs a profile in memory, ``imusim.generate(profile)`` writes it as a
 dataset folder, ``imusim.load(folder)`` reads one back; ``docs/api.md`` documents them.  They are
 :func:`imusim.pipeline.simulate`, :func:`imusim.pipeline.generate` and
-:func:`imusim.dataset.load` themselves, imported on first use so that ``import imusim`` stays
+:func:`imusim.dataset.read.load` themselves, imported on first use so that ``import imusim`` stays
 cheap.
 """
 
@@ -12,7 +12,7 @@ __version__ = "0.1.0"
 __all__ = ["__version__", "generate", "load", "simulate"]
 
 #: The public functions and the module each comes from, imported when first asked for.
-_LAZY = {"generate": "pipeline", "simulate": "pipeline", "load": "dataset"}
+_LAZY = {"generate": "pipeline", "simulate": "pipeline", "load": "dataset.read"}
 
 
 def __getattr__(name):

@@ -23,15 +23,16 @@ records the entropy and spawn key of every run.
 
 The bytes do not depend on the number of workers nor on where a run executed: every run is a
 pure function of the profile, its seed and the writer settings, written by
-:func:`imusim.writer.write_dataset` (atomic: a run folder appears only when complete), and
+:func:`imusim.dataset.writer.write_dataset` (atomic: a run folder appears only when complete), and
 ``batch.json`` holds no time or host.  A rerun of the same request keeps every run that passes
-:func:`imusim.dataset.check_dataset` and whose manifest is the one the request gives, and
+:func:`imusim.dataset.read.check_dataset` and whose manifest is the one the request gives, and
 redoes the others (damaged, or never finished), deleting only imusim's files: a run folder
 to redo that holds anything else refuses the batch before any change
 (:mod:`imusim.batch_folder`), and one process at a time writes a batch folder.
 
 One executor abstraction (:class:`Executor`) runs the tasks of a batch and of
-:mod:`imusim.montecarlo`: :class:`LocalExecutor`, a pool of forked processes that never outlive
+:mod:`imusim.analysis.montecarlo`: :class:`LocalExecutor`, a pool of forked processes that never
+outlive
 the call, and :class:`DaskExecutor`, the workers of an existing ``dask.distributed`` cluster
 (``pip install 'imusim[dask]'``).
 """
@@ -61,8 +62,8 @@ from .batch_folder import (
     run_name,
     write_json,
 )
-from .interrupt import worker_signals
-from .ownership import release
+from .core.interrupt import worker_signals
+from .dataset.ownership import release
 from .windows import frozen_heap
 
 __all__ = [
@@ -145,7 +146,7 @@ class LocalExecutor(Executor):
     """A pool of ``jobs`` forked processes (default: the machine's cores); one runs in-process.
 
     The pool is made per call and terminated and reaped in a ``finally``, under the signal
-    guard of :mod:`imusim.interrupt` (a SIGTERM of default disposition becomes an exception for
+    guard of :mod:`imusim.core.interrupt` (a SIGTERM of default disposition becomes an exception for
     the cleanup and is delivered again afterwards), so no worker outlives the call.
     """
 
@@ -164,7 +165,7 @@ class LocalExecutor(Executor):
             return
         import multiprocessing as mp
 
-        from .interrupt import SignalGuard
+        from .core.interrupt import SignalGuard
 
         # A few chunks per worker amortize the pickling; the cap keeps the results that a
         # caller reducing in item order holds for a slow chunk few, whatever the item count.
@@ -291,7 +292,7 @@ class _BatchJob:
 
 def _normal(obj) -> Any:
     """``obj`` as it reads back from JSON (tuples as lists, numpy scalars as numbers)."""
-    from .writer import _dumps
+    from .dataset.writer import _dumps
 
     return json.loads(_dumps(obj, None))
 
@@ -321,7 +322,7 @@ _truth: tuple[Any, list] | None = None  # (the batch it is the truth of, its win
 def _shared_truth(job: _BatchJob, run) -> list | None:
     """The truth windows of the batch's runs, computed by the first run of this process."""
     global _truth
-    from .inverse import COLUMNS, truth_window
+    from .nav.inverse import COLUMNS, truth_window
     from .pipeline import window_bounds
 
     rate = run.profile.imu_rate_hz
@@ -348,7 +349,7 @@ def _forget_truth() -> None:
 def _checked(folder: Path, run) -> tuple[dict | None, str]:
     """The manifest of the run folder when it is the complete, undamaged run ``run`` (else
     None), and why it is not, in words."""
-    from .dataset import DatasetError, check_dataset
+    from .dataset.read import DatasetError, check_dataset
 
     try:
         manifest = check_dataset(folder)
@@ -383,7 +384,7 @@ def _record(i: int, seed: int, folder: Path, manifest: dict, kept: bool) -> dict
 
 def _batch_run(job: _BatchJob, i: int) -> dict:
     """Run ``i`` of the batch: kept when complete and the request's, else (re)written."""
-    from .writer import write_dataset
+    from .dataset.writer import write_dataset
 
     seed = run_seed(job.seed, i)
     run = _plan(job, seed)
@@ -462,14 +463,14 @@ def generate_batch(
         did not write: :mod:`imusim.batch_folder`); nothing is changed.
     imusim.pipeline.DurationError
         ``duration_s`` is longer than the profile; nothing is written.
-    imusim.profile.ProfileError, ValueError
+    imusim.profile.model.ProfileError, ValueError
         Bad profile or argument; nothing is written.
     DaskMissingError
         ``scheduler`` given without dask.distributed installed.
     """
     from . import __version__
+    from .dataset.writer import parquet_options
     from .pipeline import resolve
-    from .writer import parquet_options
 
     integer = isinstance(runs, (int, np.integer)) and not isinstance(runs, bool)
     if not integer or not 1 <= runs <= MAX_BATCH_RUNS:

@@ -2,7 +2,8 @@
 rerun deletes.
 
 :func:`prepare` decides, before any run is computed, whether a batch may be written to a folder,
-and claims it (:func:`imusim.ownership.claim`) for the whole batch: a second imusim batch into
+and claims it (:func:`imusim.dataset.ownership.claim`) for the whole batch: a second imusim batch
+into
 the same folder is refused with the pid of the first.  A run folder that a rerun redoes (damaged
 or unfinished, of another request with ``--force``, or beyond the runs asked for with
 ``--force``) is removed file by file, and only when it holds nothing but what imusim writes
@@ -19,8 +20,8 @@ import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from .folders import make_parents, remove_created
-from .ownership import (
+from .dataset.folders import make_parents, remove_created
+from .dataset.ownership import (
     FolderBusyError,
     claim,
     enclosing_imusim_folder,
@@ -76,7 +77,7 @@ def run_folders(out: Path) -> list[int]:
 
 def write_json(path: Path, obj: dict) -> None:
     """Write ``obj`` to ``path`` atomically (a reader sees the old or the new file)."""
-    from .writer import _dumps
+    from .dataset.writer import _dumps
 
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(_dumps(obj) + "\n", encoding="utf-8")
@@ -94,7 +95,7 @@ def _transient(name: str) -> bool:
 def imusim_names(previous: dict | None, tables: Iterable[str]) -> frozenset[str]:
     """The file names imusim writes in a run folder: ``manifest.json``, ``<table>.parquet`` of
     the request's ``tables``, and every name a previous ``batch.json`` listed for a run (a
-    run's own manifest adds its list, :func:`imusim.ownership.listed_files`)."""
+    run's own manifest adds its list, :func:`imusim.dataset.ownership.listed_files`)."""
     names = {"manifest.json", *(f"{t}.parquet" for t in tables)}
     listing = previous.get("run_list") if isinstance(previous, dict) else None
     for entry in listing if isinstance(listing, list) else ():
@@ -155,7 +156,7 @@ def remove_run(folder: Path, names: Iterable[str], why: str) -> None:
 
 
 def _read_batch(bfile: Path) -> dict | None:
-    from .userfiles import UserFileError, read_bounded
+    from .core.userfiles import UserFileError, read_bounded
 
     try:
         previous = json.loads(read_bounded(bfile, _BATCH_MAX_BYTES))
@@ -232,7 +233,7 @@ def prepare(
     names : frozenset of str
         The file names imusim writes in a run folder (:func:`imusim_names`).
     claim : int
-        The claim of ``out``, held until :func:`imusim.ownership.release`
+        The claim of ``out``, held until :func:`imusim.dataset.ownership.release`
         (``release(out, CLAIM_FILE, claim)``).
 
     Raises

@@ -15,14 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, timebase
-from . import profiles as shipped
-from .contract import IMU, TRUTH, conventions
-from .profile import Profile, ProfileError, load_profile, profile_from_dict, replace_block
+from . import __version__
+from .core import timebase
+from .core.contract import IMU, TRUTH, conventions
+from .dataset.writer import check_output, write_dataset
+from .motion.trajectory import Trajectory, build_trajectory
+from .profile import shipped
+from .profile.model import Profile, ProfileError, load_profile, profile_from_dict, replace_block
 from .sensors import Run, Sensor, plugins
-from .trajectory import Trajectory, build_trajectory
 from .windows import truth_windows, window_workers
-from .writer import check_output, write_dataset
 
 #: How far [s] past a profile's end a requested duration may be and still be its end (the sum
 #: of the segments' durations is rounded; an epoch is never that close to the end).
@@ -108,7 +109,7 @@ def dataset_chunks(
     ahead (None: the cores, :func:`imusim.windows.window_workers`); the sensors, which carry
     state from window to window (Gauss-Markov biases, quantizer remainders), are applied in
     order in the caller's thread, so the data do not depend on ``workers``.  ``truth`` (the
-    :func:`imusim.inverse.truth_window` of every window of :func:`window_bounds`, read-only)
+    :func:`imusim.nav.inverse.truth_window` of every window of :func:`window_bounds`, read-only)
     is used instead of computing them: the runs of a batch share one truth.
     """
     bounds = window_bounds(traj, rate_hz, chunk_epochs)
@@ -132,7 +133,7 @@ def resolve(profile, rate_hz=None) -> tuple[Profile, str]:
     """A validated profile from what a user gives, and a rate override applied.
 
     ``profile`` is a :class:`Profile`, a dict (as read from YAML), or a path: an existing file,
-    or else the name of a shipped profile with or without ``.yaml`` (:mod:`imusim.profiles`).
+    or else the name of a shipped profile with or without ``.yaml`` (:mod:`imusim.profile.shipped`).
     Returns the profile and where it came from (for messages and the manifest).
     """
     if isinstance(profile, Profile):
@@ -180,7 +181,8 @@ def manifest_for(profile: Profile, traj: Trajectory, seed: int, source: str) -> 
             else "sensor errors of imusim.sensors.imu (see sensors.ImuErrors)"
         ),
         "segment_start_s": [float(x) for x in traj.segment_starts],
-        # A recorded trajectory's fit residuals (imusim.recorded), when the motion is one.
+        # A recorded trajectory's fit residuals (imusim.motion.recorded.fit), when the motion is
+        # one.
         **({"trajectory_fit": traj.fit_report} if getattr(traj, "fit_report", None) else {}),
         "time": timebase.manifest_entry(profile.start),
     }
@@ -189,7 +191,8 @@ def manifest_for(profile: Profile, traj: Trajectory, seed: int, source: str) -> 
 def with_imu_grade(profile: Profile, grade: str) -> Profile:
     """The profile with its IMU error preset set to ``grade`` (its own sensor keys kept).
 
-    Raises :class:`imusim.profile.ProfileError` for an unknown grade or when the profile's keys
+    Raises :class:`imusim.profile.model.ProfileError` for an unknown grade or when the profile's
+    keys
     do not fit the new preset.
     """
     current = profile.imu.model_dump() if profile.imu is not None else {}
@@ -222,7 +225,7 @@ class Plan:
 def plan(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None) -> Plan:
     """Validate a profile with its overrides and prepare its run.
 
-    Parameters are those of :func:`generate`.  Raises :class:`imusim.profile.ProfileError`
+    Parameters are those of :func:`generate`.  Raises :class:`imusim.profile.model.ProfileError`
     (nothing computed) for a bad profile or override, and :class:`DurationError` for a
     ``duration_s`` longer than the profile.
     """
@@ -289,8 +292,9 @@ def generate(
     imu_grade : str, optional
         The former name of ``imu``.
     compression : str, optional
-        Parquet codec of the files, one of :data:`imusim.writer.COMPRESSIONS` (default
-        :data:`imusim.writer.DEFAULT_COMPRESSION`); ``"none"`` writes the uncompressed, plain
+        Parquet codec of the files, one of :data:`imusim.dataset.writer.COMPRESSIONS` (default
+        :data:`imusim.dataset.writer.DEFAULT_COMPRESSION`); ``"none"`` writes the uncompressed,
+        plain
         files of the record.  The values are the same whatever the codec.
     progress : callable, optional
         Called with the number of epochs of each window once it is computed (a progress bar).
@@ -306,11 +310,11 @@ def generate(
 
     Raises
     ------
-    imusim.profile.ProfileError
+    imusim.profile.model.ProfileError
         Bad profile; nothing is written.
     DurationError
         ``duration_s`` is longer than the profile; nothing is written.
-    imusim.writer.DatasetExistsError
+    imusim.dataset.writer.DatasetExistsError
         ``out`` exists and may not be replaced; nothing is written.
     """
     run = plan(profile, seed=seed, rate_hz=rate_hz, imu=imu or imu_grade, duration_s=duration_s)
@@ -345,14 +349,14 @@ def simulate(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None, worker
 
     Returns
     -------
-    imusim.dataset.Dataset
+    imusim.dataset.read.Dataset
         The tables as pandas DataFrames (``ds.truth``, ``ds.imu``, ``ds["gnss"]``...), the
         manifest (without ``files``, which describe files), and ``ds.to_parquet(folder)``, which
         writes what ``imusim generate`` would.
     """
     import pandas as pd
 
-    from .dataset import Dataset
+    from .dataset.read import Dataset
 
     run = plan(profile, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s)
     parts: dict[str, list[dict]] = {}

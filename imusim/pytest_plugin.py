@@ -6,7 +6,7 @@ Installed with imusim (entry point ``pytest11``), so a user's tests can ask for:
         ds = imusim_dataset("car", imu="tactical", seed=3, duration_s=120)
 
 ``imusim_dataset`` takes the arguments of :func:`imusim.simulate` and returns a
-:class:`imusim.dataset.Dataset`.  Results are kept in pytest's cache directory
+:class:`imusim.dataset.read.Dataset`.  Results are kept in pytest's cache directory
 (``.pytest_cache/d/imusim/``), keyed on the resolved profile (every default filled in), the seed,
 the rate, the duration and imusim's version: a later session loads them instead of simulating.
 An entry is checked before it is used (the manifest's hashes of every file, and its profile and
@@ -84,8 +84,8 @@ class DatasetCache:
         are the check here: a changed byte anywhere is caught, at a fraction of the cost of
         checking every value again.
         """
-        from .dataset import load
-        from .writer import _sha256
+        from .dataset.read import load
+        from .dataset.writer import _sha256
 
         try:
             m = json.loads((entry / "manifest.json").read_text(encoding="utf-8"))
@@ -108,7 +108,7 @@ class DatasetCache:
 
     def get(self, profile, *, seed=0, rate_hz=None, imu=None, duration_s=None):
         """The dataset of these inputs, from the cache when a sound entry is there."""
-        from .dataset import load
+        from .dataset.read import load
         from .pipeline import simulate
 
         name, what = self.key(profile, seed=seed, rate_hz=rate_hz, imu=imu, duration_s=duration_s)
@@ -144,7 +144,7 @@ def imusim_cache(pytestconfig) -> DatasetCache:
 @pytest.fixture(scope="session")
 def imusim_dataset(imusim_cache):
     """A factory: ``imusim_dataset(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None)``
-    returns the :class:`imusim.dataset.Dataset` that :func:`imusim.simulate` would."""
+    returns the :class:`imusim.dataset.read.Dataset` that :func:`imusim.simulate` would."""
     return imusim_cache.get
 
 

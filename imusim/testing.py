@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .naverror import navigation_errors
+from .nav.naverror import navigation_errors
 
 __all__ = ["assert_navigation_close", "solution_errors", "truth_at"]
 
@@ -51,7 +51,8 @@ def _column(solution, name):
 
 
 def solution_errors(dataset, solution) -> dict[str, np.ndarray]:
-    """The solution minus the truth (:func:`imusim.naverror.navigation_errors`) at its epochs."""
+    """The solution minus the truth (:func:`imusim.nav.naverror.navigation_errors`), at its
+    epochs."""
     t = _column(solution, "t")
     if t is None:
         raise ValueError("the solution has no column 't' (seconds since the start of the run)")

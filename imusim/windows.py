@@ -1,7 +1,7 @@
 """All the cores for one run: the truth windows evaluated ahead of the sensors.
 
 A window's truth is a pure function of the trajectory and its epochs
-(:func:`imusim.inverse.truth_window`), so windows k+1, k+2, ... can be computed while the caller
+(:func:`imusim.nav.inverse.truth_window`), so windows k+1, k+2, ... can be computed while the caller
 applies the sensors to window k and the writer encodes it; the values are the serial ones, bit
 for bit, and the sensors, which carry state from window to window, still see them in order.
 
@@ -31,8 +31,8 @@ from collections import deque
 
 import numpy as np
 
-from .interrupt import worker_signals
-from .inverse import COLUMNS, truth_window
+from .core.interrupt import worker_signals
+from .nav.inverse import COLUMNS, truth_window
 
 __all__ = ["MAX_WORKERS", "PROCESSES", "frozen_heap", "truth_windows", "window_workers"]
 

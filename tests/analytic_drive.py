@@ -18,7 +18,7 @@ The motion is closed-form; nothing is integrated numerically except the incremen
 
 The ideal IMU follows from the navigation-frame equations of motion, with WGS-84 normal
 gravity, Earth and transport rate all taken from the dataset contract's constants
-(:data:`imusim.contract.CONVENTIONS`), not from :mod:`imusim.earth`:
+(:data:`imusim.core.contract.CONVENTIONS`), not from :mod:`imusim.nav.earth`:
 
     f^n = dv^n/dt - g^n + (Omega_en + 2 Omega_ie) v^n,   f_ib^b = C_n^b f^n,
     w_ib^b = w_nb^b + C_n^b (w_ie^n + w_en^n).
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imusim.contract import CONVENTIONS, IMU_COLUMNS, TRUTH_COLUMNS
+from imusim.core.contract import CONVENTIONS, IMU_COLUMNS, TRUTH_COLUMNS
 
 _ELL = CONVENTIONS["ellipsoid"]
 _GRAV = CONVENTIONS["gravity"]
@@ -414,7 +414,7 @@ class AnalyticDrive:
 
     def write(self, out_dir, rate_hz, chunk_epochs=40_000):
         """Write the drive as a dataset through the public writer; return its path."""
-        from imusim.writer import write_dataset
+        from imusim.dataset.writer import write_dataset
 
         def tables():
             for cols in self.chunks(rate_hz, chunk_epochs):

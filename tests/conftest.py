@@ -44,13 +44,13 @@ def _import_hypothesis_engine() -> None:
 _import_hypothesis_engine()
 
 ROOT = Path(__file__).resolve().parents[1]
-TRAJECTORIES = ROOT / "imusim" / "profiles"
+TRAJECTORIES = ROOT / "trajectories"
 
 
 @functools.cache
 def shipped_trajectory(name: str):
-    from imusim.profile import load_profile
-    from imusim.trajectory import build_trajectory
+    from imusim.motion.trajectory import build_trajectory
+    from imusim.profile.model import load_profile
 
     path = TRAJECTORIES / f"{name}.yaml"
     return build_trajectory(load_profile(path), str(path))

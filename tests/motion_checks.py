@@ -3,8 +3,8 @@ integrator -> the worst error against the truth, and the core bounds it must sta
 
 from __future__ import annotations
 
-from imusim import mechanization as mech
-from imusim.inverse import ideal_imu
+from imusim.nav import mechanization as mech
+from imusim.nav.inverse import ideal_imu
 
 #: The round trip's bounds over a run: horizontal and vertical position [m], velocity [m/s],
 #: attitude [rad].

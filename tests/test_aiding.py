@@ -19,18 +19,21 @@ import pytest
 from click.testing import CliRunner
 from strategies import BASE_PROFILE
 
-from imusim import earth, pipeline
-from imusim import quaternion as quat
+from imusim import pipeline
 from imusim.cli import main
-from imusim.dataset import load, read_table
-from imusim.gauss_markov import GaussMarkov
-from imusim.profile import (
+from imusim.core.streams import stream
+from imusim.dataset.read import load, read_table
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import earth
+from imusim.nav import quaternion as quat
+from imusim.profile.model import (
     Profile,
     ProfileError,
     profile_from_dict,
 )
 from imusim.sensors.baro import BaroConfig, Barometer
 from imusim.sensors.epochs import EpochGrid
+from imusim.sensors.gauss_markov import GaussMarkov
 from imusim.sensors.gnss import (
     GNSS_COLUMNS,
     GNSS_PRESETS,
@@ -40,8 +43,6 @@ from imusim.sensors.gnss import (
     antenna_state,
 )
 from imusim.sensors.odometer import Odometer, OdometerConfig, wheel_speed
-from imusim.streams import stream
-from imusim.trajectory import build_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 K = 4.5  # tolerance in standard deviations of each estimator

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from imusim.allan import FLICKER_ADEV, read_noise
+from imusim.analysis.allan import FLICKER_ADEV, read_noise
 from imusim.cli import main
 
 

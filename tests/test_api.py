@@ -17,10 +17,10 @@ from click.testing import CliRunner
 
 import imusim
 from imusim.cli import main
-from imusim.profile import ProfileError, load_profile
+from imusim.profile.model import ProfileError, load_profile
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ROOT / "imusim" / "profiles"
+SHIPPED = ROOT / "trajectories"
 
 
 def _same(a, b):
@@ -174,7 +174,7 @@ def test_the_drift_matches_the_model_over_many_runs(tmp_path):
     bounds of 20 runs x 3 dof (95%: chi2(60) / 20 within [2.2, 4.0])."""
     from scipy.stats import chi2
 
-    from imusim.roundtrip import drift_report, fly, plan_drift, sparse_truth
+    from imusim.analysis.roundtrip import drift_report, fly, plan_drift, sparse_truth
 
     runs, nees = 20, {}
     still = {**yaml.safe_load((SHIPPED / "static.yaml").read_text()), "name": "still"}

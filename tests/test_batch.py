@@ -27,7 +27,7 @@ from imusim.batch import (
     run_seed,
 )
 from imusim.cli import main
-from imusim.dataset import check_dataset
+from imusim.dataset.read import check_dataset
 
 #: Small runs: 5 s of the shipped car profile at 100 Hz with a noisy IMU, so seeds matter.
 RUN = {"imu": "tactical", "duration_s": 5.0}

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 from imusim.batch import BATCH_FILE, BatchError, generate_batch, run_name
 from imusim.batch_folder import CLAIM_FILE
 from imusim.cli import main
-from imusim.ownership import claim, release
+from imusim.dataset.ownership import claim, release
 
 #: Small runs: 5 s of the shipped car profile with a noisy IMU.
 RUN = {"imu": "tactical", "duration_s": 5.0}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imusim.montecarlo import RunningMoments, analyze
+from imusim.analysis.montecarlo import RunningMoments, analyze
 from imusim.pipeline import resolve
 
 SMALL = {"runs": 6, "duration_s": 20.0, "grade": "tactical", "seed": 2, "source": "static"}
@@ -56,7 +56,7 @@ def test_analyze_flags_for_the_executors(monkeypatch):
 
     from imusim.cli import main
 
-    static = Path(__file__).resolve().parents[1] / "imusim" / "profiles" / "static.yaml"
+    static = Path(__file__).resolve().parents[1] / "trajectories" / "static.yaml"
     args = ["analyze", "--profile", str(static), "--runs", "2", "--duration", "2"]
     res = CliRunner().invoke(main, [*args, "--jobs", "2", "--scheduler", "tcp://127.0.0.1:1"])
     assert res.exit_code == 2 and "--jobs" in res.output

@@ -152,7 +152,7 @@ def test_a_failing_worker_stops_the_run_with_its_error(monkeypatch, window, erro
 @pytest.mark.parametrize("name", ["car", "aircraft", "calibration", "static"])
 def test_blocks_inside_a_window_give_the_same_bits(name):
     """truth_window evaluates in cache-sized blocks; any block size gives one evaluation's bits."""
-    from imusim import inverse
+    from imusim.nav import inverse
 
     run = plan(name, duration_s=60.0)
     rate = run.profile.imu_rate_hz
@@ -219,7 +219,7 @@ def test_a_failed_write_stops_the_workers_at_once(tmp_path, monkeypatch):
     traceback that still refers to the run's generator."""
     import errno
 
-    from imusim import writer
+    from imusim.dataset import writer
 
     monkeypatch.setattr(windows, "PROCESSES", True)
     real = writer._HashingFile.write

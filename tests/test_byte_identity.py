@@ -85,7 +85,7 @@ from imusim.pipeline import generate
 
 ROOT = Path(__file__).resolve().parent
 REFERENCE_PATH = ROOT / "data" / "shipped_reference.json"
-TRAJECTORIES = ROOT.parent / "imusim" / "profiles"
+TRAJECTORIES = ROOT.parent / "trajectories"
 
 #: Relative tolerance of a value against its scale across CPUs (module docstring).
 RTOL = 1e-10

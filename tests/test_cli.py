@@ -20,11 +20,11 @@ from strategies import BASE_PROFILE
 
 import imusim
 from imusim.cli import main
-from imusim.dataset import IMU_COLUMNS, TRUTH_COLUMNS
+from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS
 from imusim.sensors.gnss import GNSS_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
-CAR = ROOT / "imusim" / "profiles" / "car.yaml"
+CAR = ROOT / "trajectories" / "car.yaml"
 
 
 def run(*args):

@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from imusim.cli import main
-from imusim.dataset import check_dataset, load
+from imusim.dataset.read import check_dataset, load
+from imusim.dataset.writer import COMPRESSIONS, DEFAULT_COMPRESSION, parquet_options
 from imusim.pipeline import generate
-from imusim.writer import COMPRESSIONS, DEFAULT_COMPRESSION, parquet_options
 
 #: 30 s of the car with GNSS (bool and nullable columns) and a noisy IMU.
 RUN = {"imu": "tactical", "duration_s": 30.0, "seed": 5}

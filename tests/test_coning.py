@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim import mechanization as mech
-from imusim import quaternion as quat
-from imusim.inverse import ideal_imu
-from imusim.messages import ProfileError
-from imusim.profile import profile_from_dict
-from imusim.trajectory import build_trajectory
+from imusim.core.messages import ProfileError
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import mechanization as mech
+from imusim.nav import quaternion as quat
+from imusim.nav.inverse import ideal_imu
+from imusim.profile.model import profile_from_dict
 
 INITIAL = {"lat_deg": 45.0, "lon_deg": 7.0, "alt_m": 300.0}
 

@@ -3,9 +3,10 @@
 One small dataset (a short car run at 20 Hz with a GNSS receiver and an outage, so that the
 nullable GNSS columns hold nulls) is generated once; each test copies it, damages the copy one
 way and runs ``imusim verify``, ``imusim allan`` (plain and ``--errors``), ``imusim.load`` and
-``imusim.dataset.load`` on it: exit status 2 or a :class:`~imusim.dataset.DatasetError`, one
+``imusim.dataset.read.load`` on it: exit status 2 or a :class:`~imusim.dataset.read.DatasetError`,
+one
 paragraph naming the file and the reason, no traceback, and the damaged folder left as it was.
-All of them go through :func:`imusim.dataset.check_dataset`.
+All of them go through :func:`imusim.dataset.read.check_dataset`.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ import pytest
 from click.testing import CliRunner
 
 import imusim
-from imusim import dataset
 from imusim.cli import main
+from imusim.dataset import read as dataset
 from imusim.pipeline import generate
 
 PROFILE = """\
@@ -281,7 +282,7 @@ def test_allan_takes_dt_from_t_and_refuses_a_non_uniform_t(pristine, tmp_path):
     shutil.copytree(pristine, folder)
     m = json.loads((folder / "manifest.json").read_text())
     good = json.dumps(m)
-    m["imu_rate_hz"] = 1000.0  # a wrong rate in the manifest is refused (imusim.manifest)
+    m["imu_rate_hz"] = 1000.0  # a wrong rate in the manifest is refused (imusim.dataset.manifest)
     (folder / "manifest.json").write_text(json.dumps(m))
     r = CliRunner().invoke(main, ["allan", str(folder), "--json"])
     assert r.exit_code == 2 and "imu_rate_hz" in r.stderr, r.output

@@ -1,4 +1,4 @@
-"""Tests of imusim.dataset: round trip, schema metadata, refusal/replacement, atomicity."""
+"""Tests of imusim.dataset.read: round trip, schema metadata, refusal/replacement, atomicity."""
 
 import hashlib
 import json
@@ -9,10 +9,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from imusim import dataset as ds
-from imusim.contract import IMU, Column, Table
+from imusim.core.contract import IMU, Column, Table
+from imusim.dataset import read as ds
+from imusim.dataset.writer import registered_conventions
 from imusim.sensors.gnss import GNSS_COLUMNS, GNSS_TRUE_COLUMNS
-from imusim.writer import registered_conventions
 
 CHUNK_ROWS = [5, 7, 1, 4]
 
@@ -238,7 +238,7 @@ def test_writer_error_with_many_chunks_does_not_hang(tmp_path, threads):
 
 
 def test_undocumented_column_is_refused(tmp_path):
-    with pytest.raises(ValueError, match="no imusim.contract.Column"):
+    with pytest.raises(ValueError, match="no imusim.core.contract.Column"):
         ds.write_dataset(tmp_path / "d", [{"baro": {"t": np.zeros(2), "p": np.ones(2)}}], {})
     tables = {"baro": Table("baro", {"t": IMU.columns["t"], "p": Column("Pa", "pressure", "-")})}
     out = ds.write_dataset(
@@ -293,7 +293,7 @@ def test_write_and_read_table_do_not_import_pandas(tmp_path):
     code = f"""
 import sys
 import numpy as np
-from imusim import dataset as ds
+from imusim.dataset import read as ds
 from imusim.sensors.gnss import GNSS_COLUMNS
 assert "pandas" not in sys.modules
 g = {{c: np.zeros(3) for c in GNSS_COLUMNS}}

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import Phase, given, settings, target
 from hypothesis import strategies as st
 
-from imusim import earth
+from imusim.nav import earth
 
 
 def test_constants_match_wgs84():

@@ -16,7 +16,7 @@ GNSS and a 60 s outage [60, 120) s.  Why that keeps the test meaningful:
 = [2.36, 3.72] at each epoch; the test takes the time average of the per-epoch ANEES, whose
 spread is no larger, against the same bounds.  The IMU grades keep their white noise,
 Gauss-Markov and turn-on biases; their scale factor and misalignment are set to zero, because
-neither the filter nor imusim.noise has them (docs/score.md).  The heavier variants (all 17
+neither the filter nor imusim.sensors.noise has them (docs/score.md).  The heavier variants (all 17
 minutes at 100 Hz, 5 Hz GNSS, odometer and barometer) are in benchmarks/filter_consistency.py.
 """
 
@@ -33,8 +33,8 @@ import yaml
 from click.testing import CliRunner
 
 import imusim
-from imusim import filter as ekf
-from imusim import score as sc
+from imusim.analysis import filter as ekf
+from imusim.analysis.score import score as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = 50
@@ -45,7 +45,7 @@ OUTAGE = (60.0, 120.0)
 
 @functools.cache
 def _car():
-    return yaml.safe_load((ROOT / "imusim" / "profiles" / "car.yaml").read_text())
+    return yaml.safe_load((ROOT / "trajectories" / "car.yaml").read_text())
 
 
 def profile(grade="tactical", gnss_gm=False, odometer=False, baro=False):
@@ -157,7 +157,7 @@ def test_ideal_imu_and_a_precise_receiver_stay_on_the_truth():
 
 def _end_of_outage_sigma(sol):
     """Along-track, cross-track and down 1-sigma [m] at the last epoch of the outage."""
-    from imusim import quaternion as quat
+    from imusim.nav import quaternion as quat
 
     r = sol.iloc[int(np.flatnonzero(sol["t"].to_numpy() == OUTAGE[1] - 1.0)[0])]
     yaw = quat.to_euler(r[["q_w", "q_x", "q_y", "q_z"]].to_numpy(float))[0]

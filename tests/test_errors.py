@@ -1,4 +1,4 @@
-"""The IMU error injector (imusim.errors) and the Allan deviation (imusim.allan).
+"""The IMU error injector (imusim.errors) and the Allan deviation (imusim.analysis.allan).
 
 Statistical tests use tolerances that follow from their sample size, derived next to each test:
 an estimate with standard deviation s is accepted within Z = 4.5 s.  With a dozen such checks the
@@ -17,16 +17,16 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from imusim import allan
+from imusim.analysis import allan
 from imusim.cli import main
-from imusim.dataset import IMU_COLUMNS, TRUTH_COLUMNS, read_table
+from imusim.core.streams import stream
+from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS, read_table
 from imusim.pipeline import dataset_chunks, generate
-from imusim.profile import ProfileError, load_profile, profile_from_dict
+from imusim.profile.model import ProfileError, load_profile, profile_from_dict
 from imusim.sensors import imu as err
-from imusim.streams import stream
 
 ROOT = Path(__file__).resolve().parents[1]
-TRAJ = ROOT / "imusim" / "profiles"
+TRAJ = ROOT / "trajectories"
 Z = 4.5  # accepted deviation, in standard deviations of the estimate
 DEG = math.pi / 180.0
 
@@ -564,7 +564,7 @@ def test_calibration_recovers_scale_factor_and_misalignment_by_least_squares(tmp
 
 
 def test_adding_a_gnss_receiver_does_not_change_the_imu(tmp_path):
-    from imusim.profile import Profile
+    from imusim.profile.model import Profile
 
     if "gnss" not in Profile.model_fields:
         pytest.skip("no GNSS receiver in this profile model")

@@ -1,7 +1,7 @@
 """The error-state model against the numerical Jacobian of the EOM and closed forms.
 
 The Jacobian is taken of the forward mechanization's own right-hand side
-(:func:`imusim.mechanization.navigation_rhs`): the computed state is the true one with the
+(:func:`imusim.nav.mechanization.navigation_rhs`): the computed state is the true one with the
 error applied (position and velocity added, attitude T_c = exp([eps x]) T, sensor errors added
 to f and w), and the error derivative is rhs(computed) - rhs(true), with
 eps_dot = 2 vec(q_c_dot q* + q_c q_dot*).  Central differences with steps chosen so that
@@ -13,11 +13,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imusim import earth
-from imusim import errorstate as es
-from imusim import quaternion as quat
-from imusim.inverse import body_rates
-from imusim.mechanization import navigation_rhs
+from imusim.nav import earth
+from imusim.nav import errorstate as es
+from imusim.nav import quaternion as quat
+from imusim.nav.inverse import body_rates
+from imusim.nav.mechanization import navigation_rhs
 
 STEPS = np.array([1e-4, 1e-4, 10.0, 1e-3, 1e-3, 1e-3, 1e-5, 1e-5, 1e-5] + [1e-4] * 3 + [1e-6] * 3)
 
@@ -204,8 +204,8 @@ def test_van_loan_against_a_closed_form():
 
 
 def _static(lat_deg=45.0, heading=0.0):
-    from imusim.profile import profile_from_dict
-    from imusim.trajectory import build_trajectory
+    from imusim.motion.trajectory import build_trajectory
+    from imusim.profile.model import profile_from_dict
 
     return build_trajectory(
         profile_from_dict(

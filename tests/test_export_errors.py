@@ -1,7 +1,7 @@
 """Bad input to the exports is one paragraph and writes nothing; writing is atomic.
 
 An unknown format or option, a bad option value, a missing optional package, an existing
-target, a damaged dataset: each is an :class:`imusim.export.ExportError` raised before anything
+target, a damaged dataset: each is an :class:`imusim.formats.ExportError` raised before anything
 is created.  A failure while writing leaves no partial export and an earlier export intact;
 ``force`` replaces only an earlier export of the same format.
 """
@@ -20,8 +20,8 @@ import yaml
 from click.testing import CliRunner
 
 from imusim.cli import main
-from imusim.dataset import load
-from imusim.export import MARKER, ExportDependencyError, ExportError, ExportExistsError, export
+from imusim.dataset.read import load
+from imusim.formats import MARKER, ExportDependencyError, ExportError, ExportExistsError, export
 from imusim.pipeline import generate, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    p = yaml.safe_load((ROOT / "imusim" / "profiles" / "car.yaml").read_text())
+    p = yaml.safe_load((ROOT / "trajectories" / "car.yaml").read_text())
     p["imu_rate_hz"] = 10
     p["gnss"]["outages"] = []
     return generate(p, tmp_path_factory.mktemp("ds") / "car", duration_s=30)
@@ -172,7 +172,7 @@ def test_an_export_inside_the_dataset_is_refused(dataset):
 
 
 def test_a_failure_while_writing_leaves_nothing(dataset, tmp_path, monkeypatch):
-    from imusim.export import euroc
+    from imusim.formats import euroc
 
     real = euroc.write
 
@@ -203,7 +203,7 @@ def test_a_failure_while_writing_leaves_nothing(dataset, tmp_path, monkeypatch):
 
 
 def test_parent_folders_are_made_and_removed_again_on_failure(dataset, tmp_path, monkeypatch):
-    from imusim.export import csv_tables
+    from imusim.formats import csv_tables
 
     monkeypatch.setattr(csv_tables, "write", lambda *a: (_ for _ in ()).throw(OSError(5, "EIO")))
     with pytest.raises(ExportError):
@@ -285,7 +285,7 @@ def test_cli_command(dataset, tmp_path):
 
 def test_a_progress_bar_on_a_terminal_only(dataset, tmp_path, monkeypatch, capsys):
     pytest.importorskip("tqdm")
-    from imusim.export import common
+    from imusim.formats import common
 
     export(dataset, "euroc", tmp_path / "a")  # stderr is not a terminal here: silent
     assert capsys.readouterr().err == ""
@@ -302,7 +302,7 @@ def test_sigterm_while_writing_leaves_nothing(dataset, tmp_path):
 
     code = f"""
 import time
-from imusim.export import euroc, export
+from imusim.formats import euroc, export
 real = euroc.write
 def slow(source, work, opts, progress):
     real(source, work, opts, progress)
@@ -323,7 +323,8 @@ export({str(dataset)!r}, "euroc", {str(tmp_path / "out")!r})
 
 def test_a_live_export_is_never_swept_and_generate_sweeps_dead_ones(dataset, tmp_path):
     """One sweep for both kinds of folder: by the lock first, then by the pid (folders.py)."""
-    from imusim import folders, generate
+    from imusim import generate
+    from imusim.dataset import folders
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)  # fmt: skip

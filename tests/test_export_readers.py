@@ -20,8 +20,8 @@ import pyarrow.parquet as pq
 import pytest
 
 import imusim
-from imusim.export import export
-from imusim.export.common import CsvTable
+from imusim.formats import export
+from imusim.formats.common import CsvTable
 
 ROOT = Path(__file__).resolve().parents[1]
 

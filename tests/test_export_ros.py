@@ -11,7 +11,7 @@ import yaml
 from click.testing import CliRunner
 
 from imusim.cli import main
-from imusim.export import ExportError, export
+from imusim.formats import ExportError, export
 from imusim.pipeline import generate
 
 pytest.importorskip("rosbags")

@@ -20,11 +20,11 @@ from rosbags.rosbag2 import Reader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from imusim import earth  # noqa: E402
-from imusim.dataset import load  # noqa: E402
-from imusim.export import export  # noqa: E402
-from imusim.noise import noise_model  # noqa: E402
+from imusim.dataset.read import load  # noqa: E402
+from imusim.formats import export  # noqa: E402
+from imusim.nav import earth  # noqa: E402
 from imusim.pipeline import generate  # noqa: E402
+from imusim.sensors.noise import noise_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -36,7 +36,7 @@ M = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 def car_profile(rate_hz=20):
     """car.yaml at a low rate with a magnetometer: GNSS with its outage at 300-320 s, odometer,
     baro, a right turn, a stop."""
-    p = yaml.safe_load((ROOT / "imusim" / "profiles" / "car.yaml").read_text())
+    p = yaml.safe_load((ROOT / "trajectories" / "car.yaml").read_text())
     p["imu_rate_hz"] = rate_hz
     p["mag"] = {"rate_hz": 10, "lever_arm_m": [0.3, -0.2, -0.4]}
     return p

@@ -20,12 +20,12 @@ import pyarrow.parquet as pq
 import pytest
 
 import imusim
-from imusim import earth
-from imusim import quaternion as quat
-from imusim.export import export
-from imusim.messages import ProfileError
-from imusim.profile import profile_from_dict
-from imusim.recorded import Recorded, read_samples
+from imusim.core.messages import ProfileError
+from imusim.formats import export
+from imusim.motion.recorded.fit import Recorded, read_samples
+from imusim.nav import earth
+from imusim.nav import quaternion as quat
+from imusim.profile.model import profile_from_dict
 
 DURATION_S = 120.0
 START = "2025-06-01T00:00:00Z"

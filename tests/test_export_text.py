@@ -16,11 +16,11 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from imusim import earth
-from imusim.dataset import column_units, load
-from imusim.export import export
-from imusim.noise import noise_model
+from imusim.dataset.read import column_units, load
+from imusim.formats import export
+from imusim.nav import earth
 from imusim.pipeline import generate
+from imusim.sensors.noise import noise_model
 
 ROOT = Path(__file__).resolve().parents[1]
 D = np.diag([1.0, -1.0, -1.0])  # FLU <-> FRD
@@ -28,7 +28,7 @@ M = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # ENU <-> NE
 
 
 def car_profile(rate_hz=20):
-    p = yaml.safe_load((ROOT / "imusim" / "profiles" / "car.yaml").read_text())
+    p = yaml.safe_load((ROOT / "trajectories" / "car.yaml").read_text())
     p["imu_rate_hz"] = rate_hz
     p["mag"] = {"rate_hz": 10, "lever_arm_m": [0.3, -0.2, -0.4]}
     return p
@@ -151,7 +151,7 @@ def test_kalibr_terms_follow_from_the_model(dataset, ds, tmp_path):
     expected = kalibr_from_manifest(ds.manifest)
     for key, value in expected.items():
         assert info[key] == pytest.approx(value, rel=1e-15), key
-    # One definition: imusim.noise's mapping, exactly.
+    # One definition: imusim.sensors.noise's mapping, exactly.
     assert {k: info[k] for k in noise_model(ds.manifest).kalibr()} == noise_model(
         ds.manifest
     ).kalibr()

@@ -1,4 +1,4 @@
-"""The reference filter (imusim.filter) on the shipped grades as they are: scale factor,
+"""The reference filter (imusim.analysis.filter) on the shipped grades as they are: scale factor,
 misalignment, turn-on and Gauss-Markov biases all injected, all modelled.
 
 A small Monte Carlo (few runs, short) asserts the ANEES of every block inside the two-sided
@@ -20,8 +20,8 @@ from click.testing import CliRunner
 from scipy.stats import chi2
 
 import imusim
-from imusim import filter as flt
-from imusim import score as sc
+from imusim.analysis import filter as flt
+from imusim.analysis.score import score as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = 6
@@ -31,7 +31,7 @@ RATE_HZ = 20.0
 
 @functools.cache
 def _profile(name):
-    return yaml.safe_load((ROOT / "imusim" / "profiles" / f"{name}.yaml").read_text())
+    return yaml.safe_load((ROOT / "trajectories" / f"{name}.yaml").read_text())
 
 
 def _car(grade):

@@ -1,6 +1,6 @@
 """A profile fuzzer: random damage to the shipped profiles never gives anything but a ProfileError.
 
-Each example takes a shipped profile (``imusim/profiles/*.yaml``, shortened to its first
+Each example takes a shipped profile (``trajectories/*.yaml``, shortened to its first
 segments so that no example flies an hour), applies one to three random mutations (a value
 replaced by another type or by an extreme magnitude: 0, negative, 1e-300, 1e300, nan, inf; a key
 removed, added or misspelt; a list and a mapping swapped; a value nested deeper; segments
@@ -27,9 +27,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from imusim.cli import main
-from imusim.inverse import ideal_imu
-from imusim.profile import ProfileError, profile_from_text
-from imusim.trajectory import build_trajectory
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav.inverse import ideal_imu
+from imusim.profile.model import ProfileError, profile_from_text
 
 #: Segments kept of each shipped profile: enough for every kind to appear, short to fly.
 KEEP_SEGMENTS = 8

@@ -1,4 +1,4 @@
-"""The first-order recursion (imusim.gauss_markov): exact, window-independent, per-axis tau."""
+"""The first-order recursion (imusim.sensors.gauss_markov): exact, window-free, per-axis tau."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from imusim.gauss_markov import BLOCK, GaussMarkov
-from imusim.streams import stream
+from imusim.core.streams import stream
+from imusim.sensors.gauss_markov import BLOCK, GaussMarkov
 
 DT = 0.01  # s
 #: tau / dt per axis: from half a sample (nearly white) to a million samples (nearly constant),

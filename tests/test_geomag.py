@@ -19,7 +19,7 @@ import sys
 import numpy as np
 import pytest
 
-from imusim import geomag
+from imusim.nav import geomag
 
 pytest.importorskip("pygeomag")
 

@@ -25,10 +25,10 @@ from processes import wait_for, wait_for_exit
 from strategies import BASE_PROFILE
 
 from imusim.cli import main
-from imusim.inverse import _lobatto_points, _shortest_piece, ideal_imu
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav.inverse import _lobatto_points, _shortest_piece, ideal_imu
 from imusim.pipeline import generate
-from imusim.profile import ProfileError, load_profile, profile_from_dict, profile_from_text
-from imusim.trajectory import build_trajectory
+from imusim.profile.model import ProfileError, load_profile, profile_from_dict, profile_from_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -123,7 +123,7 @@ def _children(pid: int) -> set[int]:
 def _running_a_task(pid: int) -> bool:
     """Whether pool worker ``pid`` has run its initializer and read a task from the pool.
 
-    The initializer (:func:`imusim.interrupt.worker_signals`) makes the worker ignore SIGINT,
+    The initializer (:func:`imusim.core.interrupt.worker_signals`) makes the worker ignore SIGINT,
     which ``SigIgn`` in /proc/PID/status shows; a forked process starts with no bytes read
     (``rchar`` in /proc/PID/io), and the worker reads nothing before its first task, which it
     can only get once the parent has called ``imap_unordered``, inside the ``try`` whose

@@ -94,20 +94,34 @@ def test_cycle_finder_finds_a_planted_cycle():
 
 def test_the_package_has_no_import_cycle():
     graph = import_graph()
-    assert "imusim.sensors.gnss" in graph and "imusim.profile" in graph  # the walk saw them
+    assert "imusim.sensors.gnss" in graph and "imusim.profile.model" in graph  # the walk saw them
     assert cycles(graph) == []
 
 
 def test_sensors_never_import_the_layers_above_them():
-    above = {"imusim.profile", "imusim.pipeline", "imusim.dataset", "imusim.writer", "imusim.cli"}
+    above = {
+        "imusim.profile.model",
+        "imusim.pipeline",
+        "imusim.dataset.read",
+        "imusim.dataset.writer",
+        "imusim.cli",
+    }
     for name, deps in import_graph().items():
         if name.startswith("imusim.sensors"):
             assert not deps & above, f"{name} imports {sorted(deps & above)}"
 
 
 def test_the_core_never_names_a_sensor_module():
-    core = {"imusim.profile", "imusim.pipeline", "imusim.writer", "imusim.dataset"}
+    core = {
+        "imusim.profile.model",
+        "imusim.pipeline",
+        "imusim.dataset.writer",
+        "imusim.dataset.read",
+    }
     for name, deps in import_graph().items():
         if name in core:
             named = sorted(d for d in deps if d.startswith("imusim.sensors."))
-            assert named == [] or set(named) <= {"imusim.sensors.base"}, f"{name}: {named}"
+            # base (the Plugin protocol) and noise (the error parameters in SI, read from a
+            # manifest) are the sensor layer's shared modules, not a sensor.
+            shared = {"imusim.sensors.base", "imusim.sensors.noise"}
+            assert named == [] or set(named) <= shared, f"{name}: {named}"

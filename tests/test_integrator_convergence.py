@@ -17,10 +17,10 @@ from analytic_drive import AnalyticDrive
 from click.testing import CliRunner
 from scipy.integrate import quad
 
-from imusim import mechanization as mech
 from imusim.cli import main
-from imusim.dataset import read_table
-from imusim.inverse import ideal_imu
+from imusim.dataset.read import read_table
+from imusim.nav import mechanization as mech
+from imusim.nav.inverse import ideal_imu
 
 KEYS = ("horizontal_m", "vertical_m", "velocity_mps", "attitude_rad")
 

@@ -17,10 +17,10 @@ from scipy.integrate import quad, solve_ivp
 from scipy.spatial.transform import Rotation
 from strategies import moving_profile, static_profile
 
-from imusim import earth
-from imusim.inverse import body_rates, ideal_imu
-from imusim.profile import profile_from_dict
-from imusim.trajectory import build_trajectory
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import earth
+from imusim.nav.inverse import body_rates, ideal_imu
+from imusim.profile.model import profile_from_dict
 
 H = 1e-4  # finite-difference step [s]
 

@@ -1,7 +1,7 @@
 """The magnetometer plug-in against independent derivations.
 
 * At rest, the tilt-compensated heading from the true body field equals the true yaw plus the
-  declination that pygeomag gives directly (not through imusim.geomag).
+  declination that pygeomag gives directly (not through imusim.nav.geomag).
 * A least-squares ellipsoid fit of the measured field over the six positions and rotations of
   calibration.yaml recovers the hard and soft iron within five times the standard errors of the
   fit, which follow from the noise and the sample geometry (the linearized covariance
@@ -22,14 +22,14 @@ import yaml
 from click.testing import CliRunner
 from scipy.optimize import least_squares
 
-from imusim import timebase
 from imusim.cli import main
-from imusim.dataset import read_table
+from imusim.core import timebase
+from imusim.dataset.read import read_table
 from imusim.pipeline import generate
-from imusim.profile import ProfileError, profile_from_dict
+from imusim.profile.model import ProfileError, profile_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
-CALIBRATION = yaml.safe_load((ROOT / "imusim" / "profiles" / "calibration.yaml").read_text())
+CALIBRATION = yaml.safe_load((ROOT / "trajectories" / "calibration.yaml").read_text())
 HARD_IRON_UT = [12.0, -7.5, 4.0]
 SOFT_IRON = [[1.05, 0.02, -0.01], [0.02, 0.97, 0.03], [-0.01, 0.03, 1.01]]  # symmetric
 

@@ -1,4 +1,4 @@
-"""Every manifest field a command reads is checked before it is used (imusim/manifest.py).
+"""Every manifest field a command reads is checked before it is used (imusim/dataset/manifest.py).
 
 One short dataset (car, 20 s) is generated per module; each example edits its manifest (delete,
 null, wrong type, out of range, or a valid value that disagrees with the tables or another

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from strategies import moving_profile, static_profile
 
-from imusim import mechanization as mech
-from imusim.inverse import body_rates, ideal_imu
-from imusim.profile import profile_from_dict
-from imusim.trajectory import build_trajectory
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import mechanization as mech
+from imusim.nav.inverse import body_rates, ideal_imu
+from imusim.profile.model import profile_from_dict
 
 H = 1e-4
 
@@ -161,7 +161,7 @@ def test_drive_1h_round_trip_through_the_cli(tmp_path):
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "drive_1h"
     runner = CliRunner()
-    profile = root / "imusim" / "profiles" / "drive_1h.yaml"
+    profile = root / "trajectories" / "drive_1h.yaml"
     r = runner.invoke(main, ["generate", "--profile", str(profile), "--out", str(out)])
     assert r.exit_code == 0, r.output
     r = runner.invoke(main, ["verify", str(out), "--json"])

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imusim import errorstate as es
-from imusim.dataset import IMU_COLUMNS
-from imusim.inverse import truth_window
-from imusim.montecarlo import analysis_imu, analyze, model_terms
-from imusim.profile import load_profile
+from imusim.analysis.montecarlo import analysis_imu, analyze, model_terms
+from imusim.dataset.read import IMU_COLUMNS
+from imusim.nav import errorstate as es
+from imusim.nav.inverse import truth_window
+from imusim.profile.model import load_profile
 from imusim.sensors.imu import ImuErrors, resolve_imu
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize("name", ["static", "car"])
 def test_monte_carlo_sigma_matches_the_prediction(name):
-    profile = load_profile(ROOT / "imusim" / "profiles" / f"{name}.yaml")
+    profile = load_profile(ROOT / "trajectories" / f"{name}.yaml")
     res = analyze(
         profile,
         runs=200,
@@ -53,8 +53,8 @@ def test_one_step_sensor_noise_matches_the_discretized_Q():
     a variance is estimated to sqrt(2 / N) relative (0.32% for N = 200,000) and a correlation to
     1 / sqrt(N) (0.22%); the bounds below are 5 of those.
     """
-    from imusim.profile import profile_from_dict
-    from imusim.trajectory import build_trajectory
+    from imusim.motion.trajectory import build_trajectory
+    from imusim.profile.model import profile_from_dict
 
     rate = 100.0
     traj = build_trajectory(
@@ -128,7 +128,7 @@ def test_analyze_cli_json_and_bad_input(tmp_path):
 
     from imusim.cli import main
 
-    profile = ROOT / "imusim" / "profiles" / "static.yaml"
+    profile = ROOT / "trajectories" / "static.yaml"
     runner = CliRunner()
     r = runner.invoke(
         main,
@@ -160,7 +160,7 @@ def test_analyze_takes_a_profile_as_generate_does(tmp_path):
 
     from imusim.cli import main
 
-    path = ROOT / "imusim" / "profiles" / "static.yaml"
+    path = ROOT / "trajectories" / "static.yaml"
     args = ["--runs", "3", "--duration", "5", "--json"]
     runner = CliRunner()
     by_path = runner.invoke(main, ["analyze", "--profile", str(path), *args])

@@ -130,7 +130,7 @@ def test_a_working_plugin_still_registers(tmp_path):
     (info / "entry_points.txt").write_text("[imusim.sensors]\nbaro2 = good_sensor\n")
     (site / "good_sensor.py").write_text(
         "import dataclasses\nfrom imusim.sensors.baro import PLUGIN as _B, TABLE\n"
-        "from imusim.contract import Table\n"
+        "from imusim.core.contract import Table\n"
         "PLUGIN = dataclasses.replace(_B, key='baro2', tables=(Table('baro2', TABLE.columns),))\n"
     )
     code = "from imusim.sensors import plugins; print([p.key for p in plugins()])"

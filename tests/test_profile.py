@@ -1,4 +1,4 @@
-"""Tests of imusim.profile: the shipped profiles, defaults, round trip and the error messages."""
+"""Tests of imusim.profile.model: the shipped profiles, defaults, round trip, error messages."""
 
 import json
 import math
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from imusim.profile import (
+from imusim.profile.model import (
     DEFAULT_RAMP_S,
     Accelerate,
     Climb,
@@ -24,7 +24,7 @@ from imusim.profile import (
     profile_from_dict,
 )
 
-TRAJECTORIES = Path(__file__).resolve().parents[1] / "imusim" / "profiles"
+TRAJECTORIES = Path(__file__).resolve().parents[1] / "trajectories"
 SHIPPED = sorted(TRAJECTORIES.glob("*.yaml"))
 
 

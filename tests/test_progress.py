@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from imusim.cli import common, main
 
-STATIC = Path(__file__).resolve().parents[1] / "imusim" / "profiles" / "static.yaml"
+STATIC = Path(__file__).resolve().parents[1] / "trajectories" / "static.yaml"
 
 
 class _Terminal(io.StringIO):

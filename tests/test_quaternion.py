@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from imusim import quaternion as quat
+from imusim.nav import quaternion as quat
 
 angles = st.floats(-np.pi, np.pi)
 

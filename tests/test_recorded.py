@@ -10,13 +10,18 @@ import pyarrow.parquet as pq
 import pytest
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim import earth
-from imusim import quaternion as quat
-from imusim.inverse import ideal_imu
-from imusim.messages import ProfileError
-from imusim.profile import profile_from_dict
-from imusim.recorded import Recorded, RecordedTrajectory, format_fit_report, load_recorded
-from imusim.trajectory import build_trajectory
+from imusim.core.messages import ProfileError
+from imusim.motion.recorded.fit import (
+    Recorded,
+    RecordedTrajectory,
+    format_fit_report,
+    load_recorded,
+)
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import earth
+from imusim.nav import quaternion as quat
+from imusim.nav.inverse import ideal_imu
+from imusim.profile.model import profile_from_dict
 
 LAT0, LON0 = math.radians(45.0), math.radians(7.0)
 R_M, R_N = (float(x) for x in earth.radii(LAT0))

@@ -2,7 +2,7 @@
 
 ``trajectory: {file: ...}`` names a file the user made: it may be empty, cut short, damaged,
 hold text where numbers belong, be in other units than it seems, or not be a file at all (a
-FIFO, /dev/zero).  The promise: :func:`imusim.recorded.load_recorded` either returns a
+FIFO, /dev/zero).  The promise: :func:`imusim.motion.recorded.fit.load_recorded` either returns a
 trajectory whose motion is finite, or raises a one-paragraph ``ProfileError`` at
 ``trajectory.*`` naming the file (never another exception, never a numpy warning); and
 ``imusim generate`` exits 2 with one ``error:`` line, no traceback, and no output folder.
@@ -27,8 +27,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from imusim.cli import main
-from imusim.messages import ProfileError
-from imusim.recorded import Recorded, RecordedTrajectory, load_recorded
+from imusim.core.messages import ProfileError
+from imusim.motion.recorded.fit import Recorded, RecordedTrajectory, load_recorded
 
 LAT_DEG, LON_DEG, ALT_M = 0.7, 7.0, 100.0
 N = 30  # samples at 10 Hz

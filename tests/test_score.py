@@ -13,10 +13,10 @@ import pytest
 from click.testing import CliRunner
 
 import imusim
-from imusim import earth
-from imusim import errorstate as es
-from imusim import quaternion as quat
-from imusim import score as sc
+from imusim.analysis.score import score as sc
+from imusim.nav import earth
+from imusim.nav import errorstate as es
+from imusim.nav import quaternion as quat
 
 NAV = ("lat", "lon", "alt", "v_n", "v_e", "v_d", "q_w", "q_x", "q_y", "q_z")
 QCOLS = ["q_w", "q_x", "q_y", "q_z"]
@@ -145,9 +145,9 @@ def test_a_heading_alone_with_its_sidecar(tmp_path):
     ],
 )
 def test_truth_between_epochs_to_its_stated_accuracy(rate_hz, bounds):
-    from imusim.naverror import navigation_errors
+    from imusim.motion.trajectory import build_trajectory
+    from imusim.nav.naverror import navigation_errors
     from imusim.pipeline import resolve
-    from imusim.trajectory import build_trajectory
 
     duration = 300.0
     ds = imusim.simulate("car", rate_hz=rate_hz, duration_s=duration, imu="ideal")

@@ -19,8 +19,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import imusim
-from imusim import score as sc
-from imusim.covariance import cholesky_pivots, first_not_positive_definite
+from imusim.analysis.score import score as sc
+from imusim.analysis.score.covariance import cholesky_pivots, first_not_positive_definite
 
 NAV = ("lat", "lon", "alt", "v_n", "v_e", "v_d", "q_w", "q_x", "q_y", "q_z")
 SIGMA = {"pos": 2.0, "v": 0.1, "att": 0.01}  # 1-sigma per block [m, m/s, rad]

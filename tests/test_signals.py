@@ -32,10 +32,10 @@ PARTIAL = re.compile(r"^\..+\.imusim-partial-\d+-[a-z0-9_]+$")
 
 
 def _profile(name):
-    for folder in (ROOT / "imusim" / "profiles", ROOT / "trajectories"):
-        if (folder / f"{name}.yaml").is_file():
-            return folder / f"{name}.yaml"
-    pytest.skip(f"no shipped profile {name}.yaml in this checkout")
+    """A shipped profile file (trajectories/, their one source)."""
+    path = ROOT / "trajectories" / f"{name}.yaml"
+    assert path.is_file(), f"no shipped profile {path}"
+    return path
 
 
 def _imusim():

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim import quaternion as quat
-from imusim.profile import profile_from_dict
-from imusim.segments import Suspension
-from imusim.trajectory import build_trajectory
+from imusim.motion.segments import Suspension
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import quaternion as quat
+from imusim.profile.model import profile_from_dict
 
 CAR = {
     "vehicle": "car",

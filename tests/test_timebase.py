@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from imusim import timebase as tb
+from imusim.core import timebase as tb
 
 UTC = dt.timezone.utc
 
@@ -213,5 +213,8 @@ def test_manifest_entry():
 
 
 def test_module_imports_without_pandas():
-    code = "import sys; sys.modules['pandas'] = None; import imusim.timebase as t; t.gps_time(t.{})"
+    code = (
+        "import sys; sys.modules['pandas'] = None; import imusim.core.timebase as t; "
+        "t.gps_time(t.{})"
+    )
     subprocess.run([sys.executable, "-c", code.format("DEFAULT_START")], check=True)

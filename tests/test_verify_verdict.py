@@ -162,7 +162,7 @@ def test_a_damaged_dataset_is_an_error(car, tmp_path):
 def test_the_nees_bound_is_the_bonferroni_chi_square_quantile():
     """Against the closed form of chi-square with 3 dof: P(X > x) = erfc(sqrt(x / 2)) +
     sqrt(2 x / pi) exp(-x / 2)."""
-    from imusim.roundtrip import NEES_ALPHA, nees_bound
+    from imusim.analysis.roundtrip import NEES_ALPHA, nees_bound
 
     for n in (1, 6, 36):
         x = nees_bound(n)
@@ -174,8 +174,8 @@ def test_the_drift_model_carries_scale_factor_through_a_turn():
     """A platform at rest turning at a constant yaw rate w: a gyro z scale factor s gives a
     heading error s w t, an accelerometer z scale factor s' a vertical velocity error s' g t
     (Earth rate and the vertical channel's instability: below 1e-3 of it in 20 s)."""
-    from imusim import earth
-    from imusim.roundtrip import predict_drift_covariance
+    from imusim.analysis.roundtrip import predict_drift_covariance
+    from imusim.nav import earth
 
     rate, sigma_g, sigma_a, lat = 0.3, 1e-3, 2e-3, 0.7
     t = np.arange(0.0, 20.25, 0.25)

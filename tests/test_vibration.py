@@ -13,16 +13,16 @@ from motion_checks import assert_within_core_bounds, round_trip_errors
 from pydantic import ValidationError
 from scipy import signal
 
-from imusim import earth
-from imusim import quaternion as quat
 from imusim.cli import main
-from imusim.inverse import body_rates
-from imusim.profile import profile_from_dict
-from imusim.recorded import RecordedTrajectory
-from imusim.segments import Suspension
-from imusim.streams import stream
-from imusim.trajectory import build_trajectory
-from imusim.vibration import Vibration, vibrate
+from imusim.core.streams import stream
+from imusim.motion.recorded.fit import RecordedTrajectory
+from imusim.motion.segments import Suspension
+from imusim.motion.trajectory import build_trajectory
+from imusim.motion.vibration import Vibration, vibrate
+from imusim.nav import earth
+from imusim.nav import quaternion as quat
+from imusim.nav.inverse import body_rates
+from imusim.profile.model import profile_from_dict
 
 CAR = {
     "vehicle": "car",

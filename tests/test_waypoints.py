@@ -10,11 +10,11 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim import mechanization as mech
-from imusim.inverse import body_rates, ideal_imu
-from imusim.messages import ProfileError
-from imusim.profile import profile_from_dict
-from imusim.trajectory import build_trajectory
+from imusim.core.messages import ProfileError
+from imusim.motion.trajectory import build_trajectory
+from imusim.nav import mechanization as mech
+from imusim.nav.inverse import body_rates, ideal_imu
+from imusim.profile.model import profile_from_dict
 
 INITIAL = {"lat_deg": 45.0, "lon_deg": 7.0, "alt_m": 300.0, "heading_deg": 10.0}
 POINTS = [
@@ -47,7 +47,7 @@ def test_round_trip(traj, rate):
     assert_within_core_bounds(round_trip_errors(traj, rate))
 
 
-# WGS-84, written out here so that the checks do not lean on imusim.earth.
+# WGS-84, written out here so that the checks do not lean on imusim.nav.earth.
 _A = 6378137.0
 _F = 1.0 / 298.257223563
 _E2 = _F * (2.0 - _F)
@@ -156,7 +156,7 @@ def test_rates_are_continuous_and_match_finite_differences(traj):
     m = traj.motion(t)
     a_fd = (traj.velocity(t + h) - traj.velocity(t - h)) / (2 * h)
     assert np.max(np.abs(a_fd - m.a_ned)) < h**2 / 6 * 10 + 1e-10
-    from imusim import quaternion as quat
+    from imusim.nav import quaternion as quat
 
     dq = (traj.motion(t + h).q - traj.motion(t - h).q) / (2 * h)
     w_fd = 2.0 * quat.multiply(quat.conjugate(m.q), dq)[:, 1:]
@@ -349,7 +349,8 @@ def test_a_point_straight_behind():
     assert np.max(np.abs(traj._s(idx, tau) * traj._psi(idx, tau, 1))) <= 2.0 * (1 + 1e-9)
 
 
-# -- bounds checked before a leg is built (imusim/waypoint_bounds.py) ---------------------------
+# -- bounds checked before a leg is built (imusim/motion/waypoint_bounds.py)
+# ---------------------------
 
 #: The polar semi-axis less 1 km (the lowest altitude allowed): no path is nearer the centre.
 _R_MIN = _A * (1.0 - _F) - 1000.0
@@ -409,7 +410,7 @@ def test_far_points_are_refused_by_the_bound_they_break(lat, lon, speed, rate):
     """Refused exactly when the independent lower bound on the leg's time breaks a limit
     (10 days, or MAX_EPOCHS epochs at the IMU rate), and then at once; a point the bound does
     not refuse is not refused for that reason (the cheap legs among them are built)."""
-    from imusim.profile import MAX_EPOCHS
+    from imusim.profile.model import MAX_EPOCHS
 
     initial = {**INITIAL, "speed_mps": 5.0}
     d = _arc_bound(*np.radians([initial["lat_deg"], initial["lon_deg"], lat, lon]))

@@ -26,20 +26,19 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
-from imusim import dataset as ds
-from imusim import folders, writer
 from imusim.cli import main
+from imusim.dataset import folders, writer
+from imusim.dataset import read as ds
 from imusim.sensors.gnss import GNSS_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _profile(name):
-    """A shipped profile file, wherever this checkout keeps them."""
-    for folder in (ROOT / "imusim" / "profiles", ROOT / "trajectories"):
-        if (folder / f"{name}.yaml").is_file():
-            return folder / f"{name}.yaml"
-    pytest.skip(f"no shipped profile {name}.yaml in this checkout")
+    """A shipped profile file (trajectories/, their one source)."""
+    path = ROOT / "trajectories" / f"{name}.yaml"
+    assert path.is_file(), f"no shipped profile {path}"
+    return path
 
 
 def _chunks(seed=0, n_chunks=4, rows=5):
@@ -430,7 +429,7 @@ def test_stale_partial_of_a_dead_process_is_swept_and_reported(tmp_path, caplog)
     stale = tmp_path / f".old.imusim-partial-{_dead_pid()}-abcd1234"
     stale.mkdir()
     (stale / "truth.parquet").write_bytes(b"half")
-    with caplog.at_level(logging.WARNING, logger="imusim.writer"):
+    with caplog.at_level(logging.WARNING, logger="imusim.dataset.writer"):
         ds.write_dataset(tmp_path / "car", _chunks(), {})
     assert not stale.exists()
     assert any("removed" in r.getMessage() and stale.name in r.getMessage() for r in caplog.records)
@@ -472,7 +471,7 @@ def test_partial_whose_pid_was_reused_is_swept(tmp_path):
 def test_replaced_dataset_is_kept_when_its_successor_is_missing(tmp_path, caplog):
     aside = tmp_path / f".car.imusim-replaced-{_dead_pid()}-abcd1234"
     _real_dataset(aside)
-    with caplog.at_level(logging.WARNING, logger="imusim.writer"):
+    with caplog.at_level(logging.WARNING, logger="imusim.dataset.writer"):
         ds.write_dataset(tmp_path / "other", _chunks(), {})
     assert _load_complete(aside)["run"] == 1
     assert any("rename it back" in r.getMessage() for r in caplog.records)
@@ -546,7 +545,7 @@ def test_library_sigterm_cleans_up_then_still_ends_the_process(tmp_path):
 import os, signal, sys
 sys.path.insert(0, {str(Path(__file__).parent)!r})
 from test_writer_hardening import _chunks
-from imusim import dataset as ds
+from imusim.dataset import read as ds
 
 def gen():
     yield from _chunks()[:2]

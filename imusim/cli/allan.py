@@ -39,7 +39,7 @@ def allan(dataset, as_json, plot_path, errors_only):
     """Overlapping Allan deviation of a dataset's IMU, per axis, from its increments."""
     import numpy as np
 
-    from .. import allan as av
+    from ..analysis import allan as av
 
     _check_plot_path(plot_path)
     started = time.perf_counter()

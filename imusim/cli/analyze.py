@@ -57,8 +57,8 @@ def analyze(
 
     The runs are reduced as they finish (running moments), so memory does not grow with --runs
     (at most 1,000,000)."""
-    from ..montecarlo import MAX_ANALYSIS_EPOCHS, MAX_RUNS
-    from ..segments import MAX_DURATION_S
+    from ..analysis.montecarlo import MAX_ANALYSIS_EPOCHS, MAX_RUNS
+    from ..motion.segments import MAX_DURATION_S
 
     if not 2 <= runs <= MAX_RUNS:
         _fail_flag(
@@ -90,9 +90,9 @@ def analyze(
     _check_plot_path(plot_path)
     import numpy as np
 
+    from ..analysis.montecarlo import analyze as run
     from ..batch import BatchError
-    from ..montecarlo import analyze as run
-    from ..profile import ProfileError
+    from ..profile.model import ProfileError
     from ..sensors.imu import GRADES
 
     if imu_grade is not None and imu_grade not in GRADES:
@@ -164,7 +164,7 @@ def analyze(
 
 
 def _profile_duration(profile, source):
-    from ..trajectory import build_trajectory
+    from ..motion.trajectory import build_trajectory
 
     return build_trajectory(profile, str(source)).duration
 

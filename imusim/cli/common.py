@@ -116,7 +116,7 @@ def _usage_line(exc: click.UsageError, command: str) -> str:
         helptext = f": {' '.join(helptext.split()).rstrip('.')}" if helptext else ""
         return f"{command} {_param_name(param)}: {text} (expected {_expects(param)}{helptext})"
     if ctx is not None and isinstance(ctx.command, click.Group) and "No such command" in text:
-        from ..messages import with_choices
+        from ..core.messages import with_choices
 
         name = text.split("'")[1] if text.count("'") >= 2 else ""
         commands = ctx.command.list_commands(ctx)
@@ -175,7 +175,7 @@ class _NonEmptyPath(click.Path):
 @click.version_option(package_name="imusim")
 def main():
     """imusim: inertial-navigation test data you can trust."""
-    from ..interrupt import handle_signals
+    from ..core.interrupt import handle_signals
 
     handle_signals()  # SIGINT/SIGTERM/SIGHUP: clean up, one line, exit 128 + signum
 
@@ -207,7 +207,7 @@ def progress(total, desc, unit="it", quiet=False):
     The bar is shown only when stderr is a terminal, tqdm is installed and neither ``--quiet``
     nor ``--json`` asked for silence (``quiet``), so that logs, pipes and the JSON of scripts
     never carry it; it is cleared when closed (``leave=False``), as the export's bar is
-    (:class:`imusim.export.common.Progress`).  tqdm because it is already what the export
+    (:class:`imusim.formats.common.Progress`).  tqdm because it is already what the export
     draws, computes the rate and the time left, redraws at a bounded rate whatever the calls'
     frequency and degrades on narrow terminals.
     """
@@ -226,11 +226,11 @@ def progress(total, desc, unit="it", quiet=False):
 def _open_dataset(dataset, names, require=None):
     """The manifest and the named tables (column -> array) of a checked dataset, or exit 2.
 
-    Every command that reads a dataset goes through :func:`imusim.dataset.check_dataset` first:
+    Every command that reads a dataset goes through :func:`imusim.dataset.read.check_dataset` first:
     a damaged or changed dataset is refused, naming the file and the reason, before any number
     is computed from it.
     """
-    from ..dataset import DatasetError, check_dataset, read_table
+    from ..dataset.read import DatasetError, check_dataset, read_table
 
     try:
         manifest = check_dataset(dataset, require=names if require is None else require)
@@ -291,7 +291,7 @@ def _save_figure(fig, plot_path):
 
 def _read_stdin_profile():
     """The profile on standard input, read within the size limit (its name: ``stdin``)."""
-    from ..profile import MAX_PROFILE_BYTES, ProfileError, profile_from_text
+    from ..profile.model import MAX_PROFILE_BYTES, ProfileError, profile_from_text
 
     data = sys.stdin.buffer.read(MAX_PROFILE_BYTES + 1)
     try:

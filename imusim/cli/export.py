@@ -51,8 +51,8 @@ from .common import _fail, _fail_flag, main
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def export(dataset, fmt, out, force, storage, imu_orientation, truth_rate_hz, rate_hz, quiet):
     """Export DATASET to a navigation stack's format (ROS 2 bag, EuRoC, KITTI, Kalibr, CSV)."""
-    from ..export import FORMATS, ExportError
-    from ..export import export as run
+    from ..formats import FORMATS, ExportError
+    from ..formats import export as run
 
     given = {
         "--storage": ("storage", storage),

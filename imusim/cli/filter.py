@@ -74,8 +74,8 @@ def filter_(
     # more on a busy machine): one thread, when numpy is not loaded yet.
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    from ..dataset import DatasetError, load
-    from ..filter import FilterError, FilterOptions, run_filter, write_solution
+    from ..analysis.filter import FilterError, FilterOptions, run_filter, write_solution
+    from ..dataset.read import DatasetError, load
 
     if seed is not None and seed < 0:
         _fail(f"filter --seed: must be a non-negative integer, got {seed}")

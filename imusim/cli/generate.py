@@ -117,17 +117,17 @@ def generate(
     if seed < 0:
         _fail_flag("--seed", f"must be a non-negative integer, got {seed}")
     if imu_grade is not None:
-        from ..messages import with_choices
+        from ..core.messages import with_choices
         from ..sensors.imu import GRADES
 
         if imu_grade not in GRADES:
             _fail_flag("--imu", with_choices(f"unknown grade {imu_grade!r}", imu_grade, GRADES,
                                              "known grades"))  # fmt: skip
     from ..batch import BatchError, DaskMissingError, generate_batch
+    from ..dataset.writer import DatasetExistsError
     from ..pipeline import DurationError, default_output, resolve, seconds_text
     from ..pipeline import generate as run
-    from ..profile import ProfileError
-    from ..writer import DatasetExistsError
+    from ..profile.model import ProfileError
 
     silent = quiet or as_json
     started = time.perf_counter()
@@ -209,7 +209,7 @@ def generate(
 
 def _refuse_nested(target: Path) -> None:
     """A dataset is never written inside an imusim dataset or batch."""
-    from ..ownership import enclosing_imusim_folder
+    from ..dataset.ownership import enclosing_imusim_folder
 
     found = enclosing_imusim_folder(target)
     if found is not None:
@@ -225,9 +225,9 @@ def _refuse_nested(target: Path) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON list.")
 def profiles(as_json):
     """List the shipped profiles: name, description, vehicle, duration and sensors."""
-    from .. import profiles as shipped
-    from ..profile import load_profile
-    from ..trajectory import build_trajectory
+    from ..motion.trajectory import build_trajectory
+    from ..profile import shipped
+    from ..profile.model import load_profile
 
     rows = []
     for name in shipped.names():

@@ -14,7 +14,7 @@ def _parse_keys(keys_file, key_values) -> dict:
     """Keys from --keys FILE and -k KEY=VALUE (values read as YAML: numbers, lists...)."""
     import yaml
 
-    from ..score import SolutionError, read_keys
+    from ..analysis.score.score import SolutionError, read_keys
 
     keys = {}
     if keys_file is not None:
@@ -65,8 +65,8 @@ def score(dataset, solution, as_json, plot_path, keys_file, key_values):
     heading: mean, RMS, max, 95th percentile; CEP50/95) and, with sigma columns, the NEES
     consistency per block and a verdict.
     """
-    from .. import score as sc
-    from ..dataset import DatasetError
+    from ..analysis.score import score as sc
+    from ..dataset.read import DatasetError
 
     _check_plot_path(plot_path)
     started = time.perf_counter()

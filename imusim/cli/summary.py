@@ -112,7 +112,7 @@ def format_summary(summary: dict) -> str:
     else:
         lines = [f"wrote {summary['path']} in {took}: {span}, {size}", f"  rows: {rows}"]
     if "trajectory_fit" in summary:
-        from ..recorded import format_fit_report
+        from ..motion.recorded.fit import format_fit_report
 
         lines.append("  " + format_fit_report(summary["trajectory_fit"]))
     nxt = summary["next"]

@@ -32,7 +32,7 @@ def verify(dataset, as_json, method):
     to the truth within bounds) and, when the dataset's IMU has errors, fly the IMU itself and
     set its drift against the error-state model's predicted 1-sigma (its NEES within a
     chi-square bound).  Exit status 0: both pass; 1: either fails; 2: not a dataset to verify."""
-    from ..roundtrip import (
+    from ..analysis.roundtrip import (
         drift_report,
         fly,
         nees_note,

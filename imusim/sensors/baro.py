@@ -11,12 +11,12 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
-from ..contract import Column, Table
-from ..gauss_markov import GaussMarkov
-from ..schema import Model, NonNegative, Positive, Real
-from ..streams import stream
+from ..core.contract import Column, Table
+from ..core.schema import Model, NonNegative, Positive, Real
+from ..core.streams import stream
 from .base import Plugin
 from .epochs import MAX_RATE_HZ, AidingSensor
+from .gauss_markov import GaussMarkov
 
 __all__ = ["BaroConfig", "Barometer"]
 

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from ..contract import Table
+from ..core.contract import Table
 
 __all__ = ["Plugin", "Run", "Sensor"]
 
@@ -76,7 +76,7 @@ class Plugin:
     key : str
         The profile block (``gnss:``) and the sensor's name in the registry.
     config : type
-        The block's pydantic model (:class:`imusim.schema.Model`).
+        The block's pydantic model (:class:`imusim.core.schema.Model`).
     build : callable
         ``build(config, seed, run) -> Sensor``: the sensor for a run, its random terms drawn
         from streams named after the sensor.

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ..messages import num
+from ..core.messages import num
 
 __all__ = ["MAX_RATE_HZ", "AidingSensor", "EpochGrid", "rate_problems"]
 

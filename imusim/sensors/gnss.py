@@ -44,11 +44,9 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from .. import earth
-from ..contract import Column, Table, position_velocity
-from ..gauss_markov import GaussMarkov
-from ..messages import num
-from ..schema import (
+from ..core.contract import Column, Table, position_velocity
+from ..core.messages import num
+from ..core.schema import (
     Model,
     NonNegative,
     Positive,
@@ -58,9 +56,11 @@ from ..schema import (
     issues,
     preset_values,
 )
-from ..streams import stream
+from ..core.streams import stream
+from ..nav import earth
 from .base import Plugin, Run
 from .epochs import AidingSensor, rate_problems
+from .gauss_markov import GaussMarkov
 from .lever import point_state as antenna_state
 
 __all__ = [

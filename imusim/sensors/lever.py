@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import earth
-from .. import quaternion as quat
+from ..nav import earth
+from ..nav import quaternion as quat
 
 __all__ = ["ned_to_ned", "point_state"]
 

@@ -1,7 +1,7 @@
 """Three-axis magnetometer: the Earth's main field in the body frame, with the errors of a real
 sensor on a real vehicle.
 
-At each epoch t_j the field B^n of the World Magnetic Model WMM2025 (:mod:`imusim.geomag`) is
+At each epoch t_j the field B^n of the World Magnetic Model WMM2025 (:mod:`imusim.nav.geomag`) is
 taken at the sensor's true position (the IMU's position moved by ``lever_arm_m``) and the run's
 date (``start_time`` + t), and rotated into the body frame: ``true_m = C_n^b B^n``.  The output is
 
@@ -36,15 +36,15 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BeforeValidator, Field, model_validator
 
-from .. import quaternion as quat
-from .. import timebase
-from ..contract import Column, Table
-from ..gauss_markov import GaussMarkov
-from ..messages import describe, num
-from ..schema import Model, Positive, Real, Vector3, issues, preset_values
-from ..streams import stream
+from ..core import timebase
+from ..core.contract import Column, Table
+from ..core.messages import describe, num
+from ..core.schema import Model, Positive, Real, Vector3, issues, preset_values
+from ..core.streams import stream
+from ..nav import quaternion as quat
 from .base import Plugin, Run
 from .epochs import MAX_RATE_HZ, AidingSensor
+from .gauss_markov import GaussMarkov
 from .lever import ned_to_ned, point_state
 
 __all__ = ["MAG_PRESETS", "MagConfig", "Magnetometer"]
@@ -239,7 +239,7 @@ class Magnetometer(AidingSensor):
         self.field = None  # the WMM along the run, built with the first window
 
     def _field(self, traj):
-        from ..geomag import FieldAlongPath
+        from ..nav.geomag import FieldAlongPath
 
         def position(t):
             lat, lon, alt, _ = point_state(traj, t, self.lever)
@@ -281,7 +281,7 @@ class Magnetometer(AidingSensor):
         return out
 
     def manifest_entry(self):
-        from ..geomag import declination_rad, field_ned_T, inclination_rad
+        from ..nav.geomag import declination_rad, field_ned_T, inclination_rad
 
         b0 = field_ned_T(*self.origin, timebase.decimal_year(self.start))[0]
         return {
@@ -304,7 +304,7 @@ class Magnetometer(AidingSensor):
 
 def problems(config: MagConfig, run: Run) -> list[tuple[tuple, str]]:
     """The field model must be installed, and the run must lie within its validity."""
-    from ..geomag import WMM_VALIDITY, years_after
+    from ..nav.geomag import WMM_VALIDITY, years_after
 
     if importlib.util.find_spec("pygeomag") is None:
         return [

@@ -12,11 +12,11 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
-from .. import earth
-from .. import quaternion as quat
-from ..contract import Column, Table
-from ..schema import Model, NonNegative, Positive, Real, Vector3
-from ..streams import stream
+from ..core.contract import Column, Table
+from ..core.schema import Model, NonNegative, Positive, Real, Vector3
+from ..core.streams import stream
+from ..nav import earth
+from ..nav import quaternion as quat
 from .base import Plugin, Run
 from .epochs import MAX_RATE_HZ, AidingSensor
 

@@ -6,7 +6,7 @@
 * :mod:`.injector`: :class:`ImuErrors`, which turns each window's ideal IMU into a real one.
 
 The IMU writes no table of its own: it changes ``imu`` and sets the true bias columns of
-``truth`` (see :mod:`imusim.contract`).  The formats and measured statistics are in
+``truth`` (see :mod:`imusim.core.contract`).  The formats and measured statistics are in
 ``docs/imu-errors.md``.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 
 from pydantic import model_validator
 
-from ...schema import Model, issues
+from ...core.schema import Model, issues
 from ..base import Plugin
 from .injector import BLOCK, ImuErrors
 from .params import (

@@ -30,9 +30,10 @@ equals 0.664 B: the peak is at tau_a = 1.89262 tau with height 0.617364 sigma, s
 ``sigma = 0.664 / 0.617364 B = 1.07554 B`` (the usual ``sigma = B`` is 7.0% low), and with the
 datasheet's averaging time tau_a of the floor, ``tau = tau_a / 1.89262``.  See docs/imu-errors.md.
 
-Every random term has its own named stream (:func:`imusim.streams.stream`, e.g.
+Every random term has its own named stream (:func:`imusim.core.streams.stream`, e.g.
 ``("imu", "gyroscope", "white_noise")``), so switching a term on or off, or adding a GNSS receiver,
-changes no other term's draws.  The bias processes (:class:`imusim.gauss_markov.GaussMarkov`, the
+changes no other term's draws.  The bias processes
+(:class:`imusim.sensors.gauss_markov.GaussMarkov`, the
 one implementation of the recursion, the random walk being its case phi = 1) are generated in
 blocks of :data:`BLOCK` epochs at fixed positions of the run, the quantizer is renormalized at the
 same positions and the white noise continues one sequence of draws, so a dataset is bit-for-bit the
@@ -47,10 +48,11 @@ import math
 
 import numpy as np
 
+from ...core.streams import stream
+
 # BLOCK: epochs per block at fixed positions (k = 0, BLOCK, 2 BLOCK, ...), where the bias processes
 # are generated and the quantizer is renormalized.
-from ...gauss_markov import BLOCK, GaussMarkov
-from ...streams import stream
+from ..gauss_markov import BLOCK, GaussMarkov
 from .params import (
     _UNITS,
     GM_ADEV_PEAK_TAU,
@@ -316,7 +318,7 @@ class ImuErrors:
             ),
             "gm_sigma_per_bias_instability": GM_SIGMA_PER_BIAS_INSTABILITY,
             "gm_adev_peak_tau_per_corr_time": GM_ADEV_PEAK_TAU,
-            "streams": "imusim.streams.stream(seed, 'imu', <sensor>, <term>)",
+            "streams": "imusim.core.streams.stream(seed, 'imu', <sensor>, <term>)",
             **{
                 s: {**getattr(self.params, s).manifest(self.dt), "drawn": t.drawn()}
                 for s, t in self.triads.items()

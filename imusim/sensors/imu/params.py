@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ...messages import closest, describe, num, with_choices
+from ...core.messages import closest, describe, num, with_choices
 from .presets import GRADES, PRESETS, freeze
 
 __all__ = [

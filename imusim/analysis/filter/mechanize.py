@@ -1,0 +1,177 @@
+"""The filter's total state and its prediction: a strapdown mechanization of the compensated
+IMU over one interval, vectorized over the interval's samples.
+
+The increments are compensated with the current estimates of the IMU's errors,
+``(I + E_hat)^-1 (D - int b_hat dt)``: the injector's model ``D_meas = (I + E) D + int b dt + ...``
+inverted (:mod:`imusim.sensors.imu.injector`).  The Gauss-Markov bias estimates fade over the
+interval as their expectation does, b(t) = b(t0) exp(-(t - t0) / tau), and the bias is taken
+piecewise linear between epochs as the injector takes it (the trapezoid per increment).
+
+The mechanization is the seed's navigation-frame equations in increment form:
+
+* attitude: T_b^n(t_k) = T_(n0)^(n(t_k)) T_b^n(t_0) T_(b(t_k))^(b(t_0)); the body part is the
+  cumulative product of the rotations dtheta_k + dtheta_(k-1) x dtheta_k / 12 (two-sample coning),
+  a log-depth scan (:func:`imusim.nav.quaternion.cumulative_product`); the navigation frame turns at
+  omega_in^n = omega_ie^n + omega_en^n, taken at the interval's start (it changes by ~1e-7 rad/s
+  in a second);
+* velocity: v_k = v_(k-1) + T_b^n(t_(k-1)) (dv_k + dtheta_k x dv_k / 2 + (dtheta_(k-1) x dv_k +
+  dv_(k-1) x dtheta_k) / 12) + (g^n - (2 omega_ie^n + omega_en^n) x v) dt, the gravity and
+  Coriolis term at the sample interval's middle, in two passes (the second with the first's
+  velocities and heights);
+* position: the trapezoid of D v^n, with the radii and cos(lat) at each sample.
+
+With an ideal IMU this flies car.yaml's first 120 s at 20 Hz back to the truth within
+millimetres (tests/test_filter.py); its errors are far below the filter's own sigma.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...nav import earth
+from ...nav import errorstate as es
+from ...nav import quaternion as quat
+
+__all__ = ["Estimate", "Window", "mechanize"]
+
+
+def _z3():
+    return np.zeros(3)
+
+
+@dataclass
+class Estimate:
+    """The total state: the navigation solution and every sensor-error estimate."""
+
+    lat: float
+    lon: float
+    alt: float
+    v: np.ndarray  # NED [m/s]
+    q: np.ndarray  # q_b^n
+    ba: np.ndarray = field(default_factory=_z3)  # Gauss-Markov accelerometer bias [m/s^2]
+    bg: np.ndarray = field(default_factory=_z3)  # [rad/s]
+    ba_on: np.ndarray = field(default_factory=_z3)  # turn-on bias (+ random walk)
+    bg_on: np.ndarray = field(default_factory=_z3)
+    Ea: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))  # scale factor, misalignment
+    Eg: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    gnss_pos: np.ndarray = field(default_factory=_z3)  # receiver error, NED [m]
+    gnss_vel: np.ndarray = field(default_factory=_z3)  # [m/s]
+    baro: float = 0.0  # barometer bias [m]
+    mag: np.ndarray = field(default_factory=_z3)  # magnetometer bias, body [T]
+    prev_inc: tuple | None = None  # the last compensated (dtheta, dv), for coning and sculling
+
+
+@dataclass
+class Window:
+    """One mechanized interval: epochs k0 .. k1 (m + 1 rows, m IMU intervals)."""
+
+    t: np.ndarray  # (m + 1,) [s]
+    lat: np.ndarray
+    lon: np.ndarray
+    alt: np.ndarray
+    v: np.ndarray  # (m + 1, 3)
+    q: np.ndarray  # (m + 1, 4)
+    w: np.ndarray  # compensated rate samples w_ib^b (m + 1, 3) [rad/s]
+    C: np.ndarray  # T_b^n at the start of each IMU interval (m, 3, 3)
+    dtheta: np.ndarray  # compensated increments (m, 3)
+    dv: np.ndarray
+
+    def row(self, j: int) -> dict:
+        """Row j as an errorstate row (without f)."""
+        out = {"lat": self.lat[j], "alt": self.alt[j]}
+        out.update(zip(("v_n", "v_e", "v_d"), self.v[j], strict=True))
+        out.update(zip(("q_w", "q_x", "q_y", "q_z"), self.q[j], strict=True))
+        return out
+
+    def interval_terms(self, Ea, Eg):
+        """What F needs of the interval: the midpoint row (with f^b such that T_b^n f^b is
+        the mean specific force in NED), mean T_b^n, T_b^n at the midpoint, and the E
+        elements' mean columns."""
+        T = float(self.t[-1] - self.t[0])
+        j = len(self.t) // 2
+        f_n = np.einsum("kij,kj->i", self.C, self.dv) / T
+        C_mid = quat.to_dcm(self.q[j])
+        mid = self.row(j)
+        mid.update(zip(("f_x", "f_y", "f_z"), C_mid.T @ f_n, strict=True))
+        Ma = es.scale_misalignment_columns(self.C, self.dv, Ea, T)
+        Mg = es.scale_misalignment_columns(self.C, self.dtheta, Eg, T)
+        return mid, self.C.mean(axis=0), C_mid, Ma, Mg
+
+
+def _compensated(est: Estimate, imu, k0, k1, tau_a, tau_g):
+    """Compensated rates (m + 1, 3) and increments (m, 3) over epochs k0 .. k1."""
+    t = imu["t"][k0 : k1 + 1]
+    age = (t - t[0])[:, None]
+    with np.errstate(divide="ignore"):
+        fade_a = np.exp(-age / tau_a[None, :])
+        fade_g = np.exp(-age / tau_g[None, :])
+    dt = np.diff(t)[:, None]
+    out = []
+    for rate, inc, b_gm, b_on, fade, E in (
+        ("w", "dtheta", est.bg, est.bg_on, fade_g, est.Eg),
+        ("f", "dv", est.ba, est.ba_on, fade_a, est.Ea),
+    ):
+        b = b_gm * fade + b_on  # (m + 1, 3)
+        inv = np.linalg.inv(np.eye(3) + E).T  # rows @ inv.T == (I + E)^-1 rows
+        r = (imu[rate][k0 : k1 + 1] - b) @ inv
+        d = (imu[inc][k0 + 1 : k1 + 1] - 0.5 * dt * (b[:-1] + b[1:])) @ inv
+        out += [r, d]
+    return out  # w, dtheta, f, dv
+
+
+def mechanize(est: Estimate, imu, k0: int, k1: int, tau_a, tau_g, g_const=None) -> Window:
+    """Fly the compensated IMU from epoch k0 to k1 (k1 > k0) from the estimate ``est``."""
+    w, dth, _, dv = _compensated(est, imu, k0, k1, tau_a, tau_g)
+    t = imu["t"][k0 : k1 + 1]
+    dt = np.diff(t)
+    m = len(dt)
+    if est.prev_inc is None:
+        pth, pdv = np.zeros(3), np.zeros(3)
+    else:
+        pth, pdv = est.prev_inc
+    prev_th = np.vstack([pth[None, :], dth[:-1]])
+    prev_dv = np.vstack([pdv[None, :], dv[:-1]])
+    # Attitude: body rotations with coning, their running product, the nav frame's turn.
+    rot = dth + quat.cross(prev_th, dth) / 12.0
+    body = quat.cumulative_product(quat.from_rotvec(rot))
+    v0 = np.asarray(est.v, dtype=float)
+    w_ie = earth.earth_rate_n(est.lat)
+    w_in = w_ie + earth.transport_rate_n(est.lat, est.alt, v0)
+    tau = np.cumsum(dt)
+    nav_turn = quat.from_rotvec(-w_in[None, :] * tau[:, None])
+    q = np.empty((m + 1, 4))
+    q[0] = est.q
+    q[1:] = quat.multiply(nav_turn, quat.multiply(np.asarray(est.q)[None, :], body))
+    q[1:] = quat.normalize(q[1:])
+    # Velocity: increments rotated by the attitude at each interval's start, with sculling.
+    C = quat.to_dcm(q[:-1])
+    corr = (
+        dv + 0.5 * quat.cross(dth, dv) + (quat.cross(prev_th, dv) + quat.cross(prev_dv, dth)) / 12
+    )
+    dv_n = np.einsum("kij,kj->ki", C, corr)
+    v = np.empty((m + 1, 3))
+    v[0] = v0
+    lat = np.full(m + 1, est.lat)
+    alt = np.full(m + 1, est.alt)
+    v_mid = np.broadcast_to(v0, (m, 3))
+    for _ in range(2):
+        lat_mid = 0.5 * (lat[:-1] + lat[1:])
+        alt_mid = 0.5 * (alt[:-1] + alt[1:])
+        g = earth.normal_gravity(lat_mid, alt_mid, g_const)
+        w_en = earth.transport_rate_n(lat_mid, alt_mid, v_mid)
+        acc = -quat.cross(2.0 * w_ie[None, :] + w_en, v_mid)
+        acc[:, 2] += g
+        v[1:] = v0 + np.cumsum(dv_n + acc * dt[:, None], axis=0)
+        v_mid = 0.5 * (v[:-1] + v[1:])
+        alt[1:] = est.alt - np.cumsum(v_mid[:, 2] * dt)
+        alt_mid = 0.5 * (alt[:-1] + alt[1:])
+        r_m, r_n = earth.radii(lat_mid)
+        lat[1:] = est.lat + np.cumsum(v_mid[:, 0] * dt / (r_m + alt_mid))
+    lat_mid = 0.5 * (lat[:-1] + lat[1:])
+    _, r_n = earth.radii(lat_mid)
+    lon = np.empty(m + 1)
+    lon[0] = est.lon
+    lon[1:] = est.lon + np.cumsum(v_mid[:, 1] * dt / ((r_n + alt_mid) * np.cos(lat_mid)))
+    return Window(t, lat, lon, alt, v, q, w, C, dth, dv)

@@ -1,0 +1,255 @@
+"""The filter's error state: its layout in named blocks, and its model F, G, Q.
+
+State order (errors computed minus true; sensor-error states are residuals, true minus
+estimate), the seed's 15 first (:data:`imusim.nav.errorstate.STATE_NAMES`)::
+
+    pos  d_lat, d_lon [rad], d_h [m]
+    vel  dv_n, dv_e, dv_d [m/s]
+    att  eps_n, eps_e, eps_d [rad], T_b^n(computed) = (I + [eps x]) T_b^n(true)
+    ba   Gauss-Markov accelerometer bias [m/s^2]      (the seed's b_a)
+    bg   Gauss-Markov gyro bias [rad/s]               (the seed's b_g)
+    --- augmented, each block only when the dataset has the error ---
+    ba_on, bg_on   turn-on bias + bias random walk, a random constant driven by K^2
+    Ea, Eg         elements of the scale-factor / misalignment matrix E (I + E), constants
+    gnss_pos       the receiver's Gauss-Markov position error, NED [m]
+    gnss_vel       the receiver's Gauss-Markov velocity error, NED [m/s]
+    baro           the barometer's Gauss-Markov bias [m]
+    mag            the magnetometer's Gauss-Markov bias, body [T]
+
+How each enters (the derivation is in docs/score.md): every IMU error is an error of the rate,
+delta r = b + b_on + delta E r + w, which the seed puts into the velocity (accelerometer) and
+attitude (gyro) errors through +T_b^n: F[vel, ba] = F[vel, ba_on] = T_b^n, F[vel, Ea_ij] =
+T_b^n[:, i] f_j (:func:`imusim.nav.errorstate.scale_misalignment_columns`), and the same for the
+gyro into att.  A Gauss-Markov state has F = -1 / tau and driving density 2 sigma^2 / tau; a
+random constant F = 0 and the density of its random walk (0 for E).
+
+The covariance is propagated over an interval with F and G frozen there (the nav blocks at the
+interval's midpoint, the IMU-error columns at their mean over the interval) and discretized
+exactly by Van Loan (:func:`imusim.nav.errorstate.discretize`) for a base step; the steps between
+measurement epochs are whole multiples of it, composed exactly (:class:`Discretized`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...nav import earth
+from ...nav import errorstate as es
+from .params import Sensors, gm
+
+__all__ = ["Discretized", "ProcessModel", "StateLayout", "initial_covariance", "state_layout"]
+
+POS, VEL, ATT, BA, BG = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
+_AXES = "xyz"
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each named block of the error state sits (``blocks[name]`` a slice)."""
+
+    n: int
+    names: tuple
+    blocks: dict = field(default_factory=dict)
+    Ea: tuple = ()  # the (i, j) elements of the accelerometer's E that are states
+    Eg: tuple = ()
+
+    def get(self, name):
+        """The block's slice, or None when the layout has no such block."""
+        return self.blocks.get(name)
+
+
+def state_layout(
+    *,
+    acc_on=False,
+    gyro_on=False,
+    Ea=(),
+    Eg=(),
+    gnss_pos=False,
+    gnss_vel=False,
+    baro=False,
+    mag=False,
+) -> StateLayout:
+    """The error-state layout: the seed's 15 states, then the chosen augmented blocks."""
+    names = list(es.STATE_NAMES)
+    blocks = {"pos": POS, "vel": VEL, "att": ATT, "ba": BA, "bg": BG}
+    for key, on, block in (
+        ("ba_on", acc_on, [f"b_a_on_{a}" for a in _AXES]),
+        ("bg_on", gyro_on, [f"b_g_on_{a}" for a in _AXES]),
+        ("Ea", bool(Ea), [f"E_a_{_AXES[i]}{_AXES[j]}" for i, j in Ea]),
+        ("Eg", bool(Eg), [f"E_g_{_AXES[i]}{_AXES[j]}" for i, j in Eg]),
+        ("gnss_pos", gnss_pos, ["gnss_n", "gnss_e", "gnss_d"]),
+        ("gnss_vel", gnss_vel, ["gnss_v_n", "gnss_v_e", "gnss_v_d"]),
+        ("baro", baro, ["baro_bias"]),
+        ("mag", mag, [f"mag_bias_{a}" for a in _AXES]),
+    ):
+        if on:
+            blocks[key] = slice(len(names), len(names) + len(block))
+            names += block
+    return StateLayout(n=len(names), names=tuple(names), blocks=blocks, Ea=tuple(Ea), Eg=tuple(Eg))
+
+
+def _gnss_gm(g):
+    """Gauss-Markov (density, rate) of the receiver's position and velocity errors."""
+    pos = gm([g.gm_sigma_h_m, g.gm_sigma_h_m, g.gm_sigma_v_m], g.gm_tau_s)
+    vel = gm(np.full(3, g.gm_sigma_vel_mps), g.gm_tau_vel_s)
+    return pos, vel
+
+
+@dataclass
+class ProcessModel:
+    """The continuous-time model of a run: the noise densities and the augmented states' own
+    dynamics, fixed; the nav blocks and the IMU-error columns change along the path.
+
+    Noise vector: [w_a, w_g, w_agm, w_ggm] (the seed's 12), then one white noise per augmented
+    state (its random walk or Gauss-Markov driving noise; 0 for the E elements).
+    """
+
+    layout: StateLayout
+    s: Sensors
+    Qc: np.ndarray  # (m, m) spectral density
+    rates: np.ndarray  # (n,) the augmented states' own rate (-1 / tau, or 0), 0 for the seed's
+
+    @classmethod
+    def build(cls, lay: StateLayout, s: Sensors) -> ProcessModel:
+        q_seed = np.diag(
+            es.noise_psd(
+                s.acc.white, s.gyro.white, s.acc.gm_sigma, s.acc.gm_tau, s.gyro.gm_sigma,
+                s.gyro.gm_tau,
+            )
+        )  # fmt: skip
+        q_aug = np.zeros(lay.n - 15)
+        rates = np.zeros(lay.n)
+
+        def put(name, density, rate):
+            block = lay.get(name)
+            if block is not None:
+                i = np.arange(block.start, block.stop)
+                q_aug[i - 15] = density
+                rates[i] = rate
+
+        put("ba_on", s.acc.random_walk**2, 0.0)
+        put("bg_on", s.gyro.random_walk**2, 0.0)
+        if s.gnss is not None:
+            (dp, rp), (dv, rv) = _gnss_gm(s.gnss)
+            put("gnss_pos", dp, rp)
+            put("gnss_vel", dv, rv)
+        if s.baro is not None:
+            put("baro", *gm(s.baro.gm_sigma_m, s.baro.gm_tau_s))
+        if s.mag is not None:
+            put("mag", *gm(np.array(s.mag.gm_sigma_ut) * 1e-6, s.mag.gm_tau_s))
+        return cls(lay, s, np.diag(np.concatenate([q_seed, q_aug])), rates)
+
+    def fade(self, dt):
+        """exp(rate dt) per state: how the estimate of each augmented state fades."""
+        return np.exp(self.rates * dt)
+
+    def F_and_G(self, mid: dict, C_mean, C_mid, Ma, Mg):
+        """F (n, n) and G (n, m) of one interval.
+
+        Parameters
+        ----------
+        mid : dict
+            The state at the interval's midpoint as an errorstate row (``lat, alt, v_*,
+            q_*``, and ``f_*`` such that T_b^n f^b is the interval's mean f^n).
+        C_mean : ndarray (3, 3)
+            The mean of T_b^n over the interval: the biases' column (exact for a constant).
+        C_mid : ndarray (3, 3)
+            T_b^n at the midpoint: the white noises' input (a rotation, so that isotropic
+            noise stays isotropic).
+        Ma, Mg : ndarray (3, len(Ea)), (3, len(Eg))
+            The E elements' mean columns (:func:`imusim.nav.errorstate.scale_misalignment_columns`).
+        """
+        lay, s = self.layout, self.s
+        n = lay.n
+        F = np.diag(self.rates)
+        F[:15, :15] = es.system_matrix(
+            mid, s.acc.gm_tau, s.gyro.gm_tau, gravity_constant=s.gravity_constant
+        )
+        F[VEL, BA] = C_mean
+        F[ATT, BG] = C_mean
+        for name, rows in (("ba_on", VEL), ("bg_on", ATT)):
+            if lay.get(name) is not None:
+                F[rows, lay.get(name)] = C_mean
+        if lay.Ea:
+            F[VEL, lay.get("Ea")] = Ma
+        if lay.Eg:
+            F[ATT, lay.get("Eg")] = Mg
+        G = np.zeros((n, 12 + n - 15))
+        G[VEL, 0:3] = C_mid
+        G[ATT, 3:6] = C_mid
+        G[9:15, 6:12] = np.eye(6)
+        G[15:, 12:] = np.eye(n - 15)
+        return F, G
+
+
+def initial_covariance(lay: StateLayout, s: Sensors, lat, alt, sig) -> np.ndarray:
+    """P0: the navigation errors of ``sig`` (keys of DEFAULT_INITIAL_SIGMA), every sensor
+    error at its variance at t = 0 (a known, fixed static error at 0)."""
+    r_m, r_n = earth.radii(lat)
+    d = np.zeros(lay.n)
+    d[0] = sig["pos_m"] / (r_m + alt)
+    d[1] = sig["pos_m"] / ((r_n + alt) * math.cos(lat))
+    d[2] = sig["alt_m"]
+    d[VEL] = sig["vel_mps"]
+    d[6:8] = sig["tilt_rad"]
+    d[8] = sig["yaw_rad"]
+    d[BA] = np.sqrt(s.acc.gm_initial_var)
+    d[BG] = np.sqrt(s.gyro.gm_initial_var)
+    for name, triad in (("a", s.acc), ("g", s.gyro)):
+        if lay.get(f"b{name}_on") is not None and not triad.fixed:
+            d[lay.get(f"b{name}_on")] = np.abs(triad.turn_on)
+        elems = getattr(lay, f"E{name}")
+        if elems and not triad.fixed:
+            d[lay.get(f"E{name}")] = [abs(triad.E[i, j]) for i, j in elems]
+    g = s.gnss
+    if lay.get("gnss_pos") is not None:
+        d[lay.get("gnss_pos")] = [g.gm_sigma_h_m, g.gm_sigma_h_m, g.gm_sigma_v_m]
+    if lay.get("gnss_vel") is not None:
+        d[lay.get("gnss_vel")] = g.gm_sigma_vel_mps
+    if lay.get("baro") is not None:
+        d[lay.get("baro")] = s.baro.gm_sigma_m
+    if lay.get("mag") is not None:
+        d[lay.get("mag")] = np.array(s.mag.gm_sigma_ut) * 1e-6
+    return np.diag(d**2)
+
+
+class Discretized:
+    """Phi and Q_k of an interval's frozen F, G, Q for any whole number of base steps.
+
+    One Van Loan exponential for the base step (:func:`imusim.nav.errorstate.discretize`); k steps
+    compose exactly, Phi_(a+b) = Phi_b Phi_a and Q_(a+b) = Phi_b Q_a Phi_b^T + Q_b, by binary
+    doubling, and every k asked for is kept.
+    """
+
+    def __init__(self, F, G, Qc, base_dt):
+        Phi, Qd = es.discretize(F, G, Qc, base_dt)
+        self._pow = [(Phi, Qd)]  # 2^i base steps
+        self._cache = {1: (Phi, Qd)}
+
+    def _power(self, i):
+        while len(self._pow) <= i:
+            Phi, Qd = self._pow[-1]
+            self._pow.append((Phi @ Phi, _sym(Phi @ Qd @ Phi.T + Qd)))
+        return self._pow[i]
+
+    def steps(self, k: int):
+        """(Phi, Q_k) of k base steps."""
+        if k not in self._cache:
+            out = None
+            i = 0
+            rest = k
+            while rest:
+                if rest & 1:
+                    Phi, Qd = self._power(i)
+                    out = (Phi, Qd) if out is None else (Phi @ out[0], Phi @ out[1] @ Phi.T + Qd)
+                rest >>= 1
+                i += 1
+            self._cache[k] = (out[0], _sym(out[1]))
+        return self._cache[k]
+
+
+def _sym(P):
+    return 0.5 * (P + P.T)

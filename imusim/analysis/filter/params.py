@@ -1,0 +1,195 @@
+"""The dataset's own error parameters, in the form the filter uses them (SI, per axis).
+
+Everything the filter knows about the sensors comes from the dataset's manifest (its resolved
+profile), through the same resolution the generator uses (:func:`imusim.sensors.imu.resolve_imu`,
+:class:`imusim.sensors.gnss.GnssConfig`, ...): one definition of every unit conversion.  What
+the generator injects and how the filter takes it (docs/score.md, "The reference filter"):
+
+* IMU white noise N [unit/sqrt(Hz)]: the seed's w_a, w_g, spectral density N^2.
+* Increment quantization (LSB q): the remainder-carrying quantizer leaves an error of at most
+  q / 2 on each increment, uniform, variance q^2 / 12.  Taken as white noise of that variance
+  per increment, i.e. an added density q^2 / (12 dt) (the carried remainder makes the true
+  integrated error bounded, so this bounds it from above).
+* Gauss-Markov bias (sigma, tau): the seed's b_a, b_g; its initial variance sigma^2, or 0 with
+  ``initial_bias: zero``.
+* Turn-on bias (1-sigma B0) and bias random walk (K): one random-constant state per axis, P0 =
+  B0^2, driven by K^2.
+* Scale factor and misalignment: the matrix E of ``(I + E)`` (diagonal: scale factor,
+  off-diagonal: misalignment), one random-constant state per element that the profile gives a
+  non-zero value, P0 = its 1-sigma squared.
+* With ``static_errors: fixed`` the turn-on bias, scale factor and misalignment are the values
+  themselves, known: the filter starts from them, with P0 = 0.
+* Range: a clipped sample is not an error the filter can model; a dataset whose IMU reaches
+  its range is refused.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["FilterError", "Sensors", "Triad", "sensors_of"]
+
+
+class FilterError(ValueError):
+    """A dataset or an option the reference filter cannot work with; ``str(e)`` is one
+    paragraph naming the dataset and the reason."""
+
+
+@dataclass(frozen=True)
+class Triad:
+    """One IMU triad's errors in SI (m/s^2 or rad/s), per axis."""
+
+    white: np.ndarray  # white-noise density, quantization included [unit/sqrt(Hz)]
+    gm_sigma: np.ndarray  # Gauss-Markov sigma [unit] (0: none)
+    gm_tau: np.ndarray  # its correlation time [s] (inf where there is none)
+    gm_initial_var: np.ndarray  # variance of the bias at t = 0 [unit^2]
+    turn_on: np.ndarray  # turn-on bias: 1-sigma, or the value itself when fixed [unit]
+    random_walk: np.ndarray  # bias random-walk density [unit/sqrt(s)]
+    E: np.ndarray  # (3, 3) scale factor (diagonal) and misalignment: 1-sigma, or the values
+    fixed: bool  # static_errors: fixed (turn-on bias and E are known values)
+    range: np.ndarray | None  # the range [unit]
+
+    @property
+    def const_on(self) -> bool:
+        """Whether the triad needs turn-on bias states."""
+        return bool(np.any(self.turn_on != 0) or np.any(self.random_walk > 0))
+
+    @property
+    def elements(self) -> tuple:
+        """The (i, j) elements of E that are not zero: each is one state."""
+        return tuple((i, j) for i in range(3) for j in range(3) if self.E[i, j] != 0)
+
+
+def _triad(p, dt) -> Triad:
+    if p is None:  # an ideal IMU
+        z = np.zeros(3)
+        return Triad(z, z, np.full(3, np.inf), z, z, z, np.zeros((3, 3)), False, None)
+    white = np.asarray(p.white_noise, dtype=float)
+    if p.increment_lsb is not None:
+        # Quantization as white noise of variance LSB^2 / 12 per increment: a density
+        # N_q^2 = LSB^2 / (12 dt), since an increment's white noise has variance N^2 dt.
+        white = np.sqrt(white**2 + np.asarray(p.increment_lsb, dtype=float) ** 2 / (12.0 * dt))
+    sigma = np.asarray(p.gm_sigma, dtype=float)
+    tau = np.where(sigma > 0, np.asarray(p.gm_tau, dtype=float), np.inf)
+    fixed = p.static_errors == "fixed"
+    E = np.array(p.misalignment, dtype=float)
+    E[np.diag_indices(3)] = p.scale_factor
+    return Triad(
+        white=white,
+        gm_sigma=sigma,
+        gm_tau=tau,
+        gm_initial_var=sigma**2 if p.initial_bias == "stationary" else np.zeros(3),
+        turn_on=np.asarray(p.turn_on_bias, dtype=float),
+        random_walk=np.asarray(p.random_walk, dtype=float),
+        E=E,
+        fixed=fixed,
+        range=None if p.range is None else np.asarray(p.range, dtype=float),
+    )
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Every sensor's error parameters, as the filter uses them."""
+
+    acc: Triad
+    gyro: Triad
+    imu_rate_hz: float
+    gnss: object = None  # imusim.sensors.gnss.GnssConfig
+    odometer: object = None  # imusim.sensors.odometer.OdometerConfig
+    baro: object = None  # imusim.sensors.baro.BaroConfig
+    mag: object = None  # imusim.sensors.mag.MagConfig
+    gravity_constant: float | None = None
+
+
+def sensors_of(manifest, path) -> Sensors:
+    """The dataset's error parameters from its manifest; FilterError for what the filter
+    cannot model (GNSS off the IMU epochs)."""
+    from ...sensors.baro import BaroConfig
+    from ...sensors.gnss import GnssConfig
+    from ...sensors.imu import resolve_imu
+    from ...sensors.mag import MagConfig
+    from ...sensors.odometer import OdometerConfig
+
+    profile = manifest["profile"]
+    rate = float(manifest.get("imu_rate_hz") or profile["imu_rate_hz"])
+    imu = profile.get("imu")
+    acc = gyro = None
+    if imu is not None:
+        params = resolve_imu(imu.get("grade"), imu.get("accelerometer"), imu.get("gyroscope"))
+        acc, gyro = params.accelerometer, params.gyroscope
+
+    def config(key, cls):
+        block = profile.get(key)
+        return None if block is None else cls.model_validate(block)
+
+    gnss = config("gnss", GnssConfig)
+    if gnss is not None and gnss.align != "imu":
+        raise FilterError(
+            f"{path}: the GNSS fixes are off the IMU epochs (gnss.align: {gnss.align}); the "
+            "reference filter processes measurements at IMU epochs (use gnss.align: imu)"
+        )
+    g_const = profile.get("constant_gravity_mps2")
+    return Sensors(
+        acc=_triad(acc, 1.0 / rate),
+        gyro=_triad(gyro, 1.0 / rate),
+        imu_rate_hz=rate,
+        gnss=gnss,
+        odometer=config("odometer", OdometerConfig),
+        baro=config("baro", BaroConfig),
+        mag=config("mag", MagConfig),
+        gravity_constant=None if g_const is None else float(g_const),
+    )
+
+
+def check_range(imu, s: Sensors, path) -> None:
+    """FilterError when a rate sample reaches the IMU's range: a clipped sample has lost an
+    unknown part of the motion, which no error state describes."""
+    for name, col, triad in (("accelerometer", "f", s.acc), ("gyroscope", "w", s.gyro)):
+        if triad.range is None:
+            continue
+        # A sample at the range (to rounding) was clipped there.
+        hit = np.abs(imu[col]) >= triad.range * (1.0 - 1e-12)
+        if hit.any():
+            k, axis = np.argwhere(hit)[0]
+            raise FilterError(
+                f"{path}: the {name} reaches its range ({triad.range[axis]:.6g} SI) on axis "
+                f"{'xyz'[axis]} at t = {imu['t'][k]:.6g} s; the reference filter cannot model "
+                "clipped samples (give the IMU a larger range, or a gentler profile)"
+            )
+
+
+def gm(sigma, tau):
+    """A first-order Gauss-Markov process db/dt = -b / tau + w, per axis: the density of w,
+    2 sigma^2 / tau, and the rate -1 / tau; both 0 where there is no process (sigma 0 or tau
+    inf)."""
+    sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
+    tau = np.broadcast_to(np.asarray(tau, dtype=float), sigma.shape)
+    on = np.isfinite(tau) & (sigma > 0)
+    safe = np.where(on, tau, 1.0)
+    return np.where(on, 2.0 * sigma**2 / safe, 0.0), np.where(on, -1.0 / safe, 0.0)
+
+
+def mag_white_T(mag) -> np.ndarray:
+    """The magnetometer's white noise per sample [T], its rounding to LSBs included (variance
+    LSB^2 / 12: a sample is rounded on its own, so this one is exactly white)."""
+    sigma = np.asarray(mag.noise_T(), dtype=float)
+    if mag.lsb_nt is not None:
+        sigma = np.sqrt(sigma**2 + (mag.lsb_nt * 1e-9) ** 2 / 12.0)
+    return sigma
+
+
+def odometer_variance(o) -> float:
+    """Variance of one wheel-speed reading [m^2/s^2]: white noise, and with pulses the count's
+    rounding, the difference of two uniform remainders of 1 / pulses_per_m over the counting
+    interval 1 / rate_hz: (rate_hz / pulses_per_m)^2 / 6."""
+    var = float(o.sigma_mps) ** 2
+    if o.pulses_per_m is not None:
+        var += (o.rate_hz / o.pulses_per_m) ** 2 / 6.0
+    return var
+
+
+def finite_positive(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0

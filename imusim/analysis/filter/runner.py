@@ -1,0 +1,487 @@
+"""The filter's loop: mechanize an interval, propagate and update at its measurement epochs,
+feed the estimate back at its end, write the solution.
+
+**Intervals.**  The run is cut into feedback intervals of ``max_step_s`` (1 s) on the IMU grid.
+Over each one the compensated IMU is flown in one vectorized call
+(:func:`imusim.analysis.filter.mechanize.mechanize`) and F, G are frozen there
+(:meth:`imusim.analysis.filter.model.ProcessModel.F_and_G`).  The measurement epochs inside it
+(GNSS,
+odometer, barometer, magnetometer, on IMU epochs) cut it into steps that are whole multiples of
+one base step (their greatest common divisor in IMU samples), discretized once by Van Loan and
+composed exactly (:class:`imusim.analysis.filter.model.Discretized`).
+
+**Updates between feedbacks.**  Within an interval the mechanized trajectory is fixed and the
+error estimate x_hat is carried: x_hat <- Phi x_hat, P <- Phi P Phi^T + Q_k from one epoch to
+the next, and at each measurement epoch one stacked update with the innovation delta_z - H x_hat
+(:func:`imusim.analysis.filter.measurements.update`).  This is the EKF linearized about the
+mechanized
+trajectory over at most one interval; the solution written at an epoch is that trajectory
+corrected by x_hat.
+
+**Feedback** (closed loop) at the interval's end: position and velocity minus their errors,
+T_b^n <- exp(-[eps x]) T_b^n, every sensor-error estimate plus its residual; x_hat is reset to
+zero and P kept (the reset's Jacobian is I to first order).  The Gauss-Markov estimates fade
+over the interval as their expectation does, exp(-dt / tau).
+
+**Initial state**: the truth's first row plus a navigation error drawn from P0 (seeded); no
+sensor-error estimate (a known ``static_errors: fixed`` value excepted).  The dataset has no
+alignment phase, and a draw from P0 makes the filter consistent from its first epoch.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...nav import quaternion as quat
+from .measurements import Points, baro, gnss, magnetometer, odometer, update
+from .mechanize import Estimate, Window, mechanize
+from .model import ATT, BA, BG, VEL, Discretized, ProcessModel, initial_covariance, state_layout
+from .output import Recorder
+from .params import FilterError, check_range, sensors_of
+
+__all__ = ["DEFAULT_INITIAL_SIGMA", "FilterOptions", "run_filter"]
+
+#: Initial 1-sigma of the navigation errors: horizontal and vertical position [m], velocity
+#: [m/s], roll and pitch, heading [rad] (those of
+#: :data:`imusim.analysis.montecarlo.DEFAULT_INITIAL`).
+DEFAULT_INITIAL_SIGMA = {
+    "pos_m": 1.0,
+    "alt_m": 1.0,
+    "vel_mps": 0.05,
+    "tilt_rad": 1e-3,
+    "yaw_rad": 3e-3,
+}
+
+#: Two epochs closer than this are one epoch.
+_SAME_EPOCH_S = 1e-9
+
+
+@dataclass(frozen=True)
+class FilterOptions:
+    """What the filter uses and how.
+
+    Attributes
+    ----------
+    gnss, odometer, baro, mag : bool or None
+        Use the sensor's measurements; None (default): when the dataset has the sensor.  The
+        filter needs GNSS.
+    gnss_error_states : bool or None
+        Augment the receiver's Gauss-Markov position and velocity errors as states; None
+        (default): when the receiver has them.  Without them the filter treats the whole GNSS
+        error as white noise of the total variance (and is overconfident: a demonstration).
+    imu_error_states : bool or None
+        Augment the IMU's turn-on bias, scale factor and misalignment; None (default): the
+        terms the IMU has.  False leaves them out (and the filter unmodelled errors).
+    max_step_s : float
+        Feedback interval, the longest covariance step [s].
+    initial_sigma : mapping
+        Initial 1-sigma, keys of :data:`DEFAULT_INITIAL_SIGMA` (missing keys: the defaults).
+    seed : int or None
+        Seed of the initial error drawn from P0; None (default): the dataset's own seed.
+    """
+
+    gnss: bool | None = None
+    odometer: bool | None = None
+    baro: bool | None = None
+    mag: bool | None = None
+    gnss_error_states: bool | None = None
+    imu_error_states: bool | None = None
+    max_step_s: float = 1.0
+    initial_sigma: Mapping = field(default_factory=dict)
+    seed: int | None = None
+
+
+def _choose(flag, available, what, path):
+    if flag is None:
+        return available
+    if flag and not available:
+        raise FilterError(
+            f"{path}: the filter was asked to use the {what}, which the dataset has not"
+        )
+    return bool(flag)
+
+
+def _as_dataset(dataset):
+    from ...dataset.read import Dataset, load
+
+    if isinstance(dataset, Dataset):
+        return dataset, str(dataset.path) if dataset.path is not None else "<dataset>"
+    return load(dataset), os.fspath(dataset)
+
+
+def _on_grid(t_imu, t, what, path):
+    """Indices of the IMU epochs at times t; FilterError for a time off the grid."""
+    k = np.clip(np.searchsorted(t_imu, t), 0, len(t_imu) - 1)
+    prev = np.clip(k - 1, 0, len(t_imu) - 1)
+    k = np.where(np.abs(t_imu[prev] - t) < np.abs(t_imu[k] - t), prev, k)
+    off = np.abs(t_imu[k] - t)
+    if off.size and off.max() > _SAME_EPOCH_S:
+        j = int(np.argmax(off))
+        raise FilterError(
+            f"{path}: the {what} epoch t = {t[j]!r} s is not an IMU epoch; the reference filter "
+            "processes measurements at IMU epochs (use a rate that divides the IMU rate)"
+        )
+    return k
+
+
+def _col(frame, names):
+    return np.stack([frame[c].to_numpy(dtype=float) for c in names], -1)
+
+
+def _events(ds, t_imu, use, path) -> dict:
+    """The measurements to use, per sensor: (IMU epoch indices (m,), values (m, ...)), sorted
+    (valid GNSS fixes only; no odometer at row 0, which closes no counting interval)."""
+    events = {}
+
+    def put(name, t, values, skip_first=False):
+        k = _on_grid(t_imu, t, name, path)
+        keep = k > 0 if skip_first else np.ones(len(k), bool)
+        events[name] = (k[keep].astype(int), np.asarray(values)[keep])
+
+    if use["gnss"]:
+        fixes = ds.gnss[ds.gnss["valid"].to_numpy(bool)]
+        vals = _col(fixes, ("lat", "lon", "alt", "v_n", "v_e", "v_d"))
+        put("gnss", fixes["t"].to_numpy(float), vals)
+    if use["odometer"]:
+        od = ds["odometer"]
+        put("odometer", od["t"].to_numpy(float), od["speed"].to_numpy(float), skip_first=True)
+    if use["baro"]:
+        ba = ds["baro"]
+        put("baro", ba["t"].to_numpy(float), ba["alt"].to_numpy(float))
+    if use["mag"]:
+        mg = ds["mag"]
+        put("mag", mg["t"].to_numpy(float), _col(mg, ("m_x", "m_y", "m_z")))
+    return events
+
+
+def _imu_arrays(ds, path) -> dict:
+    frame = ds.imu
+    imu = {"t": frame["t"].to_numpy(dtype=float)}
+    if len(imu["t"]) < 2:
+        raise FilterError(f"{path}: the IMU has {len(imu['t'])} epoch(s); the filter needs two")
+    for c in ("f", "w", "dv", "dtheta"):
+        imu[c] = _col(frame, [f"{c}_{a}" for a in "xyz"])
+    return imu
+
+
+def _initial_estimate(first, P0, seed, s) -> Estimate:
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x1F11]))
+    dx = rng.multivariate_normal(np.zeros(9), P0[:9, :9], method="cholesky")
+    q_true = np.array([float(first[c]) for c in ("q_w", "q_x", "q_y", "q_z")])
+    est = Estimate(
+        lat=float(first["lat"]) + dx[0],
+        lon=float(first["lon"]) + dx[1],
+        alt=float(first["alt"]) + dx[2],
+        v=np.array([float(first[c]) for c in ("v_n", "v_e", "v_d")]) + dx[VEL],
+        q=quat.canonical(quat.multiply(quat.from_rotvec(dx[ATT]), q_true)),
+    )
+    for name, triad in (("a", s.acc), ("g", s.gyro)):
+        if triad.fixed:  # known values: the filter starts from them
+            setattr(est, f"b{name}_on", triad.turn_on.copy())
+            setattr(est, f"E{name}", triad.E.copy())
+    return est
+
+
+def _corrected(X, pt: Points):
+    """The navigation solution (m, 10) of the mechanized points corrected by the errors X."""
+    att = quat.from_rotvec(-X[:, ATT])
+    qc = quat.canonical(quat.normalize(quat.multiply(att, pt.q)))
+    lon = quat.wrap_pi(pt.lon - X[:, 1])
+    pos = np.stack([pt.lat - X[:, 0], lon, pt.alt - X[:, 2]], -1)
+    return np.concatenate([pos, pt.v - X[:, VEL], qc], axis=-1)
+
+
+def _feedback(est: Estimate, x, lay) -> None:
+    """Apply x to the total state (errors subtracted, residuals added): x is then zero."""
+    est.lat -= x[0]
+    est.lon = float(quat.wrap_pi(est.lon - x[1]))
+    est.alt -= x[2]
+    est.v = est.v - x[VEL]
+    est.q = quat.canonical(quat.normalize(quat.multiply(quat.from_rotvec(-x[ATT]), est.q)))
+    est.ba = est.ba + x[BA]
+    est.bg = est.bg + x[BG]
+    for name in ("ba_on", "bg_on", "gnss_pos", "gnss_vel", "mag"):
+        sl = lay.get(name)
+        if sl is not None:
+            setattr(est, name, getattr(est, name) + x[sl])
+    for name, elems in (("Ea", lay.Ea), ("Eg", lay.Eg)):
+        if elems:
+            E = getattr(est, name).copy()
+            for c, (i, j) in enumerate(elems):
+                E[i, j] += x[lay.get(name).start + c]
+            setattr(est, name, E)
+    if lay.get("baro") is not None:
+        est.baro += float(x[lay.get("baro")][0])
+
+
+def _bias_totals(est, X, lay, age, tau_a, tau_g):
+    """The total accelerometer and gyro bias estimates (m, 6) at epochs ``age`` [s] into an
+    interval, with the residual estimates X (m, n)."""
+    with np.errstate(divide="ignore"):
+        fa = np.exp(-age[:, None] / tau_a[None, :])
+        fg = np.exp(-age[:, None] / tau_g[None, :])
+    b = np.concatenate([est.ba * fa + est.ba_on + X[:, BA], est.bg * fg + est.bg_on + X[:, BG]], 1)
+    for off, name in ((0, "ba_on"), (3, "bg_on")):
+        sl = lay.get(name)
+        if sl is not None:
+            b[:, off : off + 3] += X[:, sl]
+    return b
+
+
+def _layout(s, opt, use, path):
+    g = s.gnss
+    gm_pos = g.gm_sigma_h_m > 0 or g.gm_sigma_v_m > 0
+    gm_vel = g.gm_sigma_vel_mps > 0
+    aug = _choose(opt.gnss_error_states, gm_pos or gm_vel, "GNSS error states", path)
+    imu = opt.imu_error_states is None or bool(opt.imu_error_states)
+    lay = state_layout(
+        acc_on=imu and s.acc.const_on,
+        gyro_on=imu and s.gyro.const_on,
+        Ea=s.acc.elements if imu else (),
+        Eg=s.gyro.elements if imu else (),
+        gnss_pos=aug and gm_pos,
+        gnss_vel=aug and gm_vel,
+        baro=use["baro"] and s.baro.gm_sigma_m > 0,
+        mag=use["mag"] and any(v > 0 for v in s.mag.gm_sigma_ut),
+    )
+    return lay, aug
+
+
+def _mag_field(ds, s, use):
+    """B^n [T] at a point and time: WMM2025 at the run's date (None without a magnetometer)."""
+    if not use["mag"]:
+        return None
+    from ...core import timebase
+    from ...nav import geomag
+
+    year0 = timebase.decimal_year(timebase.parse_start_time(ds.start_time))
+
+    def field_at(lat, lon, alt, t):
+        return geomag.field_ned_T(lat, lon, alt, float(geomag.years_after(year0, t)))[0]
+
+    return field_at
+
+
+def run_filter(dataset, options: FilterOptions | None = None, progress=None):
+    """Run the reference GNSS/INS filter over a dataset.
+
+    Parameters
+    ----------
+    dataset : Dataset or path
+        A dataset (:func:`imusim.load`, :func:`imusim.simulate`) or its folder.
+    options : FilterOptions, optional
+    progress : callable, optional
+        ``progress(n)`` at the start (n = 1, the first epoch) and after every interval, with
+        the IMU epochs it advanced: the calls add up to the IMU table's rows.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The solution in the score format (docs/score.md), one row per filter epoch (every
+        measurement epoch and every feedback epoch), after the update.  ``frame.attrs`` holds
+        the state names, the update counts and the IMU epochs.
+
+    Raises
+    ------
+    FilterError
+        A dataset the filter cannot use (no GNSS, measurements off the IMU epochs, a clipped
+        IMU, a bad option).
+    imusim.dataset.read.DatasetError
+        A damaged dataset folder.
+    """
+    import pandas as pd
+
+    opt = options or FilterOptions()
+    ds, path = _as_dataset(dataset)
+    if not (math.isfinite(opt.max_step_s) and opt.max_step_s > 0):
+        raise FilterError(
+            f"max_step_s must be a positive number of seconds, got {opt.max_step_s!r}"
+        )
+    unknown = set(opt.initial_sigma) - set(DEFAULT_INITIAL_SIGMA)
+    if unknown:
+        raise FilterError(
+            f"unknown initial_sigma key(s) {', '.join(sorted(unknown))}; the keys are "
+            f"{', '.join(DEFAULT_INITIAL_SIGMA)}"
+        )
+    sig0 = {**DEFAULT_INITIAL_SIGMA, **opt.initial_sigma}
+    s = sensors_of(ds.manifest, path)
+    have = {
+        "gnss": ds.gnss is not None and s.gnss is not None,
+        "odometer": "odometer" in ds.tables and s.odometer is not None,
+        "baro": "baro" in ds.tables and s.baro is not None,
+        "mag": "mag" in ds.tables and s.mag is not None,
+    }
+    what = {"gnss": "GNSS receiver", "odometer": "odometer", "baro": "barometer"}
+    what["mag"] = "magnetometer"
+    use = {k: _choose(getattr(opt, k), have[k], what[k], path) for k in have}
+    if not use["gnss"]:
+        raise FilterError(
+            f"{path}: the reference filter needs GNSS fixes, and "
+            + ("the dataset has none" if not have["gnss"] else "--no-gnss leaves it none")
+            + " (without them the position error grows without bound); generate it from a "
+            "profile with a gnss: block"
+        )
+    lay, aug = _layout(s, opt, use, path)
+    model = ProcessModel.build(lay, s)
+    imu = _imu_arrays(ds, path)
+    check_range(imu, s, path)
+    t_imu = imu["t"]
+    events = _events(ds, t_imu, use, path)
+    field_at = _mag_field(ds, s, use)
+
+    first = ds.truth.iloc[0]
+    P = initial_covariance(lay, s, float(first["lat"]), float(first["alt"]), sig0)
+    seed = int(ds.manifest.get("seed", 0)) if opt.seed is None else int(opt.seed)
+    est = _initial_estimate(first, P, seed, s)
+    step = max(1, int(math.floor(opt.max_step_s * s.imu_rate_hz + 1e-9)))
+    ends = np.unique(np.append(np.arange(0, len(t_imu), step), len(t_imu) - 1))
+    ev_all = np.unique(np.concatenate([k for k, _ in events.values()] + [np.zeros(0, int)]))
+    out = Recorder(lay, capacity=len(ev_all) + len(ends) + 1)
+    counts = {name: 0 for name in ("gnss", "odometer", "baro", "mag")}
+    tau_a, tau_g = s.acc.gm_tau, s.gyro.gm_tau
+    track = None  # the previous interval's last samples (the odometer's counting interval)
+
+    def predictions(win, k0, k1, B_n):
+        """{k: [(H, dz, R), ...]} of every measurement in (k0, k1] (or at k0 = k1 = 0),
+        predicted from the mechanized window in one vectorized call per sensor."""
+        per = {}
+        for name, (ks, vals) in events.items():
+            lo, hi = np.searchsorted(ks, [k0 + (k1 > k0), k1 + 1])
+            if hi <= lo:
+                continue
+            kk = ks[lo:hi]
+            j = kk - k0
+            pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
+            z = vals[lo:hi]
+            if name == "gnss":
+                res = gnss(pt, est, z, lay, s, aug)
+            elif name == "odometer":
+                res = odometer(pt, _track(track, win), z, t_imu[kk], lay, s)
+            elif name == "baro":
+                res = baro(pt, est, z, lay, s)
+            else:
+                res = magnetometer(pt, est, z, B_n, lay, s)
+            counts[name] += len(kk)
+            for i, k in enumerate(kk.tolist()):
+                per.setdefault(k, []).append((res[0][i], res[1][i], res[2][i]))
+        return per
+
+    def update_at(k, per, x, P):
+        parts = per.get(k)
+        if parts:
+            if len(parts) == 1:
+                H, dz, R = parts[0]
+            else:
+                H = np.concatenate([p[0] for p in parts])
+                dz = np.concatenate([p[1] for p in parts])
+                R = np.concatenate([p[2] for p in parts])
+            x, P = update(P, x, H, dz, R)
+        return x, P
+
+    def record(win, k0, rows, X, Ps):
+        j = np.asarray(rows) - k0
+        pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
+        age = t_imu[rows] - t_imu[k0]
+        out.add(t_imu[rows], _corrected(X, pt), _bias_totals(est, X, lay, age, tau_a, tau_g),
+                Ps)  # fmt: skip
+
+    from .threads import one_blas_thread
+
+    with one_blas_thread():
+        win0 = _single(est, imu["w"][0])
+        B_n = field_at(est.lat, est.lon, est.alt, 0.0) if field_at else None
+        x, P = update_at(0, predictions(win0, 0, 0, B_n), np.zeros(lay.n), P)
+        record(win0, 0, [0], x[None, :], P[None])
+        _feedback(est, x, lay)
+        if progress is not None:
+            progress(1)  # the first epoch, where the filter starts
+        for k0, k1 in zip(ends[:-1], ends[1:], strict=True):
+            k0, k1 = int(k0), int(k1)
+            win = mechanize(est, imu, k0, k1, tau_a, tau_g, s.gravity_constant)
+            F, G = model.F_and_G(*win.interval_terms(lay.Ea, lay.Eg))
+            lo, hi = np.searchsorted(ev_all, [k0 + 1, k1 + 1])
+            subs = ev_all[lo:hi].tolist()
+            if not subs or subs[-1] != k1:
+                subs.append(k1)
+            base = math.gcd(*np.diff([k0, *subs]).tolist())
+            disc = Discretized(F, G, model.Qc, base * (t_imu[k1] - t_imu[k0]) / (k1 - k0))
+            B_n = field_at(est.lat, est.lon, est.alt, t_imu[k0]) if field_at else None
+            per = predictions(win, k0, k1, B_n)
+            x = np.zeros(lay.n)
+            X = np.empty((len(subs), lay.n))
+            Ps = np.empty((len(subs), lay.n, lay.n))
+            prev = k0
+            for i, k in enumerate(subs):
+                Phi, Qd = disc.steps((k - prev) // base)
+                P = Phi @ P @ Phi.T + Qd
+                x = Phi @ x
+                x, P = update_at(k, per, x, P)
+                X[i], Ps[i] = x, P
+                prev = k
+            record(win, k0, subs, X, Ps)
+            _move_on(est, win, model, tau_a, tau_g)
+            _feedback(est, x, lay)
+            track = _corrected_track(win, x)
+            if progress is not None:
+                progress(k1 - k0)
+
+    frame = pd.DataFrame(out.columns())
+    frame.attrs.update(
+        {
+            "states": list(lay.names),
+            "updates": counts,
+            "gnss_error_states": lay.get("gnss_pos") is not None or lay.get("gnss_vel") is not None,
+            "imu_epochs": len(t_imu),
+            "dataset": path,
+        }
+    )
+    return frame
+
+
+def _move_on(est: Estimate, win: Window, model: ProcessModel, tau_a, tau_g):
+    """The total state at the interval's end: the mechanized end point; every Gauss-Markov
+    estimate faded as its expectation does."""
+    dt = float(win.t[-1] - win.t[0])
+    est.lat, est.lon, est.alt = float(win.lat[-1]), float(win.lon[-1]), float(win.alt[-1])
+    est.v, est.q = win.v[-1].copy(), win.q[-1].copy()
+    est.ba = est.ba * np.exp(-dt / tau_a)
+    est.bg = est.bg * np.exp(-dt / tau_g)
+    fade = model.fade(dt)
+    lay = model.layout
+    for name in ("gnss_pos", "gnss_vel", "mag"):
+        sl = lay.get(name)
+        if sl is not None:
+            setattr(est, name, getattr(est, name) * fade[sl])
+    if lay.get("baro") is not None:
+        est.baro *= float(fade[lay.get("baro")][0])
+    est.prev_inc = (win.dtheta[-1].copy(), win.dv[-1].copy())
+
+
+def _corrected_track(win: Window, x):
+    """The interval's last 0.5 s of samples, corrected by the feedback x (velocity and
+    attitude: what the wheel's mean speed needs), for the next interval's first counts."""
+    sl = slice(int(np.searchsorted(win.t, win.t[-1] - 0.5)), None)
+    q = quat.multiply(quat.from_rotvec(-x[ATT])[None, :], win.q[sl])
+    return (win.t[sl], win.lat[sl], win.alt[sl], win.v[sl] - x[VEL], q, win.w[sl])
+
+
+def _track(track, win: Window):
+    """The window's samples, with the previous interval's tail before."""
+    cur = (win.t, win.lat, win.alt, win.v, win.q, win.w)
+    if track is None:
+        return cur
+    return tuple(np.concatenate([a[:-1], b]) for a, b in zip(track, cur, strict=True))
+
+
+def _single(est: Estimate, w0) -> Window:
+    """The one-row window of epoch 0."""
+    one = np.ones(1)
+    empty = np.zeros((0, 3))
+    return Window(np.zeros(1), est.lat * one, est.lon * one, est.alt * one, est.v[None, :],
+                  np.asarray(est.q)[None, :], np.asarray(w0)[None, :], np.zeros((0, 3, 3)),
+                  empty, empty)  # fmt: skip

@@ -203,9 +203,9 @@ def test_a_failure_while_writing_leaves_nothing(dataset, tmp_path, monkeypatch):
 
 
 def test_parent_folders_are_made_and_removed_again_on_failure(dataset, tmp_path, monkeypatch):
-    from imusim.formats import csv_tables
+    from imusim.formats import csv
 
-    monkeypatch.setattr(csv_tables, "write", lambda *a: (_ for _ in ()).throw(OSError(5, "EIO")))
+    monkeypatch.setattr(csv, "write", lambda *a: (_ for _ in ()).throw(OSError(5, "EIO")))
     with pytest.raises(ExportError):
         export(dataset, "csv", tmp_path / "a" / "b" / "out")
     assert tree(tmp_path) == []
@@ -285,11 +285,11 @@ def test_cli_command(dataset, tmp_path):
 
 def test_a_progress_bar_on_a_terminal_only(dataset, tmp_path, monkeypatch, capsys):
     pytest.importorskip("tqdm")
-    from imusim.formats import common
+    from imusim.formats import progress
 
     export(dataset, "euroc", tmp_path / "a")  # stderr is not a terminal here: silent
     assert capsys.readouterr().err == ""
-    monkeypatch.setattr(common, "_is_terminal", lambda stream: True)
+    monkeypatch.setattr(progress, "_is_terminal", lambda stream: True)
     export(dataset, "euroc", tmp_path / "b")
     assert "export euroc" in capsys.readouterr().err  # tqdm's bar, on stderr
     export(dataset, "euroc", tmp_path / "c", quiet=True)

@@ -21,7 +21,7 @@ import pytest
 
 import imusim
 from imusim.formats import export
-from imusim.formats.common import CsvTable
+from imusim.formats.text import CsvTable
 
 ROOT = Path(__file__).resolve().parents[1]
 

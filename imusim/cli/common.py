@@ -207,7 +207,7 @@ def progress(total, desc, unit="it", quiet=False):
     The bar is shown only when stderr is a terminal, tqdm is installed and neither ``--quiet``
     nor ``--json`` asked for silence (``quiet``), so that logs, pipes and the JSON of scripts
     never carry it; it is cleared when closed (``leave=False``), as the export's bar is
-    (:class:`imusim.formats.common.Progress`).  tqdm because it is already what the export
+    (:class:`imusim.formats.progress.Progress`).  tqdm because it is already what the export
     draws, computes the rate and the time left, redraws at a bounded rate whatever the calls'
     frequency and degrades on narrow terminals.
     """

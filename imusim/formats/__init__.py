@@ -29,16 +29,23 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-# The errors and the marker's name live in .common (with numpy); they are looked up on first
-# use (PEP 562), so that the command line can import this package without numpy.
-_FROM_COMMON = ("MARKER", "ExportDependencyError", "ExportError", "ExportExistsError")
+# The errors and the marker's name are looked up on first use (PEP 562), so that importing this
+# package, as the command line does, imports neither them nor what .staging needs.
 
 
 def __getattr__(name: str):
-    if name in _FROM_COMMON:
-        from . import common
+    if name == "MARKER":
+        from .staging import MARKER
 
-        return getattr(common, name)
+        return MARKER
+    if name in ("ExportDependencyError", "ExportError", "ExportExistsError"):
+        from .errors import ExportDependencyError, ExportError, ExportExistsError
+
+        return {
+            "ExportDependencyError": ExportDependencyError,
+            "ExportError": ExportError,
+            "ExportExistsError": ExportExistsError,
+        }[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -62,7 +69,7 @@ FORMATS = {
 
 
 def _module(fmt: Any):
-    from .common import ExportError
+    from .errors import ExportError
 
     if not isinstance(fmt, str) or fmt not in FORMATS:
         from ..core.messages import with_choices
@@ -75,7 +82,7 @@ def _module(fmt: Any):
 
 
 def _dataset_path(dataset) -> Path:
-    from .common import ExportError
+    from .errors import ExportError
 
     path = getattr(dataset, "path", dataset)  # an imusim.dataset.read.Dataset, or a folder
     if path is None:
@@ -139,7 +146,10 @@ def export(
     from .. import __version__
     from ..core.interrupt import SignalGuard
     from ..dataset.read import DatasetError, check_dataset
-    from .common import ExportError, Progress, Source, Staging, check_target
+    from .errors import ExportError
+    from .progress import Progress
+    from .source import Source
+    from .staging import Staging, check_target
 
     module = _module(fmt)
     unknown = sorted(set(options) - set(module.OPTIONS))
@@ -191,7 +201,7 @@ def export(
 
 def _refuse_inside(target: Path, dataset: Path) -> None:
     """An export inside the dataset's own folder would damage it (an unlisted file or folder)."""
-    from .common import ExportError
+    from .errors import ExportError
 
     # Resolved, symbolic links included: a link to the dataset (or into it) is the dataset.
     # resolve() follows the links of the part of the target that exists already.

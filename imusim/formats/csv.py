@@ -14,7 +14,7 @@ import shutil
 from collections.abc import Mapping
 from typing import Any
 
-from .common import CsvTable
+from .text import CsvTable
 
 __all__ = ["OPTIONS", "check", "headers", "write"]
 

@@ -25,7 +25,10 @@ from typing import Any
 import numpy as np
 
 from ..motion.recorded.euroc import ORIGIN_KEY
-from .common import CsvTable, ExportError, frd_to_flu, windows, yaml_number
+from ..nav.local_frame import frd_to_flu
+from .errors import ExportError
+from .source import windows
+from .text import CsvTable, yaml_number
 
 __all__ = [
     "GROUND_TRUTH_HEADER",

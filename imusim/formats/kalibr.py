@@ -12,8 +12,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from .common import ExportError, yaml_number
+from .errors import ExportError
 from .ros import IMU_TOPICS
+from .text import yaml_number
 
 __all__ = ["OPTIONS", "TERMS", "check", "kalibr_terms", "write"]
 

@@ -28,7 +28,9 @@ from typing import Any
 import numpy as np
 
 from ..nav import quaternion as quat
-from .common import ExportError, attitude_flu_enu, frd_to_flu, windows
+from ..nav.local_frame import attitude_flu_enu, frd_to_flu
+from .errors import ExportError
+from .source import windows
 
 __all__ = ["FIELDS", "OPTIONS", "check", "write"]
 

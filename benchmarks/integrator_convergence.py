@@ -3,10 +3,10 @@
 Prints two tables.
 
 1. **Cost**: ``imusim verify`` on drive_1h at 100 Hz in fresh processes, best of ``--repeat``:
-   wall and CPU time, peak resident memory.  ``--baseline FILE`` also times a previous
-   ``imusim/nav/mechanization.py`` (e.g. ``git show HEAD:imusim/nav/mechanization.py > before.py``)
-   in
-   place of the current one, on the same dataset in the same run, alternating.
+   wall and CPU time, peak resident memory.  ``--baseline PATH`` also times a previous
+   mechanization in place of the current one, on the same dataset in the same run, alternating:
+   a single-file ``mechanization.py`` of before the split into a package, or a copy of the
+   package's folder ``imusim/nav/mechanization/``.
 2. **Convergence**: the worst horizontal and vertical position [m], velocity [m/s] and attitude
    [rad] error of ``imusim verify`` (the truth's ideal IMU flown back to the truth) against the
    rate, for imusim's shipped profiles (car, aircraft, calibration, static, drive_1h, generated
@@ -16,13 +16,14 @@ Prints two tables.
    jump (``analytic_jumps``: sin roll pulses, rates that are not continuous, as foreign data
    can have).  Each cell is ``adaptive (quadratic)``: the
    reference integrator, and in brackets the same data through the quadratic rebuild alone (the
-   integrator before the adaptive rebuild; ``mechanization._QUADRATIC_ONLY``), both in-process
-   through the CLI's ``verify``.  The last column: the worst ratio of the two, and whether every
-   error is within the quadratic rebuild's plus the rounding allowance :data:`ROUNDING`.
+   integrator before the adaptive rebuild; ``mechanization.rebuild._QUADRATIC_ONLY``), both
+   in-process through the CLI's ``verify``.  The last column: the worst ratio of the two, and
+   whether every error is within the quadratic rebuild's plus the rounding allowance
+   :data:`ROUNDING`.
 
 Usage: ``python benchmarks/integrator_convergence.py [--rates 10,50,100,200,400]
 [--profiles car,aircraft,calibration,static,drive_1h,analytic,analytic_jumps] [--repeat 3]
-[--baseline FILE]
+[--baseline PATH]
 [--keep DIR]`` (``--repeat 0`` skips the cost).  The datasets (about 3 GB at all rates) go to a
 temporary folder unless ``--keep`` names one; the analytic drive at 400 Hz takes a few minutes
 to generate (extended precision).  Nothing here is asserted: the tests check correctness, this
@@ -54,10 +55,16 @@ KEYS = ("horizontal_m", "vertical_m", "velocity_mps", "attitude_rad")
 #: 200 Hz, verify's row groups against one window: 1.1e-8 m, 1.8e-8 m, 3.2e-11 m/s).
 ROUNDING = dict(zip(KEYS, (5e-9, 2e-8, 3e-11, 2.5e-14), strict=True))
 
-#: Runs ``imusim verify DIR --json`` with the mechanization module from FILE (argv 1, 2).
+#: Runs ``imusim verify DIR --json`` with the mechanization from PATH (argv 1, 2): a module
+#: file, or a package folder whose siblings its ``__init__`` imports.
 _CHILD = """
-import importlib.util, sys
-spec = importlib.util.spec_from_file_location("imusim.nav.mechanization", sys.argv[1])
+import importlib.util, os, sys
+path = sys.argv[1]
+folder = [path] if os.path.isdir(path) else None
+init = os.path.join(path, "__init__.py") if folder else path
+spec = importlib.util.spec_from_file_location(
+    "imusim.nav.mechanization", init, submodule_search_locations=folder
+)
 module = importlib.util.module_from_spec(spec)
 sys.modules["imusim.nav.mechanization"] = module
 spec.loader.exec_module(module)
@@ -73,13 +80,13 @@ def _verify(path, quadratic=False):
     from click.testing import CliRunner
 
     from imusim.cli import main
-    from imusim.nav import mechanization as mech
+    from imusim.nav.mechanization import rebuild
 
-    mech._QUADRATIC_ONLY = quadratic
+    rebuild._QUADRATIC_ONLY = quadratic
     try:
         r = CliRunner().invoke(main, ["verify", str(path), "--json"])
     finally:
-        mech._QUADRATIC_ONLY = False
+        rebuild._QUADRATIC_ONLY = False
     if r.exit_code != 0:
         raise SystemExit(f"verify {path} failed: {r.output}")
     return json.loads(r.output)
@@ -127,7 +134,9 @@ def main() -> None:
         "--profiles", default="car,aircraft,calibration,static,drive_1h,analytic,analytic_jumps"
     )
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--baseline", type=Path, help="a previous imusim/nav/mechanization.py to time")
+    ap.add_argument(
+        "--baseline", type=Path, help="a previous mechanization (module file or package folder)"
+    )
     ap.add_argument("--keep", type=Path, help="folder for the datasets (kept; reused)")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
@@ -143,7 +152,7 @@ def main() -> None:
             gen = [sys.executable, "-m", "imusim.cli", "generate", "--profile", str(profile),
                    "--rate", "100", "--imu", "ideal", "--out", str(path), "--force"]  # fmt: skip
             _run(gen)
-        variants = [("current", ROOT / "imusim" / "mechanization.py")]
+        variants = [("current", ROOT / "imusim" / "nav" / "mechanization")]
         if args.baseline:
             variants.append(("baseline", args.baseline.resolve()))
         results = {label: [] for label, _ in variants}

@@ -21,6 +21,7 @@ from imusim.cli import main
 from imusim.dataset.read import read_table
 from imusim.nav import mechanization as mech
 from imusim.nav.inverse import ideal_imu
+from imusim.nav.mechanization import body, integrator, rebuild
 
 KEYS = ("horizontal_m", "vertical_m", "velocity_mps", "attitude_rad")
 
@@ -28,12 +29,12 @@ KEYS = ("horizontal_m", "vertical_m", "velocity_mps", "attitude_rad")
 def _errors(c, quadratic=False, monkeypatch=None):
     """Worst errors of the reference integrator on columns c (the truth's ideal IMU)."""
     if quadratic:
-        monkeypatch.setattr(mech, "_QUADRATIC_ONLY", True)
+        monkeypatch.setattr(rebuild, "_QUADRATIC_ONLY", True)
     try:
         nav = mech.integrate(c, {k: v[0] for k, v in c.items()})
     finally:
         if quadratic:
-            monkeypatch.setattr(mech, "_QUADRATIC_ONLY", False)
+            monkeypatch.setattr(rebuild, "_QUADRATIC_ONLY", False)
     return {k: float(v.max()) for k, v in mech.navigation_errors(nav, c).items()}
 
 
@@ -222,13 +223,13 @@ def test_streamed_windows_join_seamlessly_across_kinks():
 
 def _jump_flags(c):
     """The intervals that the reference rebuild takes for rate jumps, over a whole record."""
-    rows = mech._rows(c)
+    rows = integrator._rows(c)
     n = len(rows[0]) - 1
-    t, f, w, dv, dth = (mech._stencil_rows(a, 1, n) for a in rows)
-    dv[:, mech._BEHIND - 1] = dth[:, mech._BEHIND - 1] = np.nan  # row 0 ends no interval
-    jw = mech._rate_polynomials(w, dth, t)[2]
-    jf = mech._rate_polynomials(f, dv, t)[2]
-    return jw | jf, t[mech._CONTEXT + 2 : mech._CONTEXT + 2 + n]
+    t, f, w, dv, dth = (body._stencil_rows(a, 1, n) for a in rows)
+    dv[:, body._BEHIND - 1] = dth[:, body._BEHIND - 1] = np.nan  # row 0 ends no interval
+    jw = rebuild._rate_polynomials(w, dth, t)[2]
+    jf = rebuild._rate_polynomials(f, dv, t)[2]
+    return jw | jf, t[rebuild._CONTEXT + 2 : rebuild._CONTEXT + 2 + n]
 
 
 def test_rate_jumps_are_told_from_kinks():

@@ -29,7 +29,7 @@ from imusim.analysis import allan  # noqa: E402
 from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS  # noqa: E402
 from imusim.motion.trajectory import build_trajectory  # noqa: E402
 from imusim.pipeline import dataset_chunks  # noqa: E402
-from imusim.profile.model import load_profile  # noqa: E402
+from imusim.profile import load_profile  # noqa: E402
 from imusim.sensors import imu as err  # noqa: E402
 
 DEG = math.pi / 180.0

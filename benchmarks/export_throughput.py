@@ -12,8 +12,8 @@ machine:
 * ``import floor``: a fresh interpreter that imports the export and its libraries;
 
 * ``read floor``: reading the columns the exports read, row group by row group
-  (:func:`imusim.dataset.read.iter_row_groups`), and nothing else;
-* ``check floor``: :func:`imusim.dataset.read.check_dataset`, which every export runs first;
+  (:func:`imusim.dataset.arrays.iter_row_groups`), and nothing else;
+* ``check floor``: :func:`imusim.dataset.check.check_dataset`, which every export runs first;
 * ``rosbags write floor``: as many ready-made 324-byte messages as the bag holds, handed to the
   rosbags MCAP writer one by one (the per-message cost no exporter can avoid).
 
@@ -53,7 +53,8 @@ export(sys.argv[1], sys.argv[2], sys.argv[3], quiet=True, **json.loads(sys.argv[
 """
 
 IMPORTS = """
-import imusim.formats, imusim.formats.rosbag2, imusim.formats.euroc, imusim.dataset.read
+import imusim.formats, imusim.formats.rosbag2, imusim.formats.euroc
+import imusim.dataset.check, imusim.dataset.arrays
 import numpy, pyarrow.parquet, pyarrow.csv, rosbags.rosbag2, rosbags.typesys
 """
 
@@ -67,7 +68,7 @@ imusim.generate(profile, sys.argv[2], rate_hz=float(sys.argv[3]), imu=sys.argv[4
 """
 
 READ = """
-from imusim.dataset.read import iter_row_groups
+from imusim.dataset.arrays import iter_row_groups
 n = 0
 for name, cols in (("imu", None), ("truth", None)):
     for group in iter_row_groups(sys.argv[1], name, cols):
@@ -75,7 +76,7 @@ for name, cols in (("imu", None), ("truth", None)):
 """
 
 CHECK = """
-from imusim.dataset.read import check_dataset
+from imusim.dataset.check import check_dataset
 check_dataset(sys.argv[1])
 """
 

@@ -46,7 +46,7 @@ def parquet_floor(
     chunk_rows: int = 36_000,
     seed: int = 0,
 ) -> float:
-    """Time one :func:`~imusim.dataset.read.write_dataset` of random float64 tables.
+    """Time one :func:`~imusim.dataset.writer.write_dataset` of random float64 tables.
 
     Parameters
     ----------

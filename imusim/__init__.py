@@ -7,23 +7,12 @@ dataset folder, ``imusim.load(folder)`` reads one back; ``docs/api.md`` document
 cheap.
 """
 
+from .core.lazy import lazy_exports as _lazy_exports
+
 __version__ = "0.1.0"
 
 __all__ = ["__version__", "generate", "load", "simulate"]
 
 #: The public functions and the module each comes from, imported when first asked for.
 _LAZY = {"generate": "pipeline", "simulate": "pipeline", "load": "dataset.read"}
-
-
-def __getattr__(name):
-    if name not in _LAZY:
-        raise AttributeError(f"module 'imusim' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    globals()[name] = value  # asked for once
-    return value
-
-
-def __dir__():
-    return sorted({*globals(), *_LAZY})
+__getattr__, __dir__ = _lazy_exports(__name__, _LAZY)

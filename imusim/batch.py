@@ -25,7 +25,7 @@ The bytes do not depend on the number of workers nor on where a run executed: ev
 pure function of the profile, its seed and the writer settings, written by
 :func:`imusim.dataset.writer.write_dataset` (atomic: a run folder appears only when complete), and
 ``batch.json`` holds no time or host.  A rerun of the same request keeps every run that passes
-:func:`imusim.dataset.read.check_dataset` and whose manifest is the one the request gives, and
+:func:`imusim.dataset.check.check_dataset` and whose manifest is the one the request gives, and
 redoes the others (damaged, or never finished), deleting only imusim's files: a run folder
 to redo that holds anything else refuses the batch before any change
 (:mod:`imusim.batch_folder`), and one process at a time writes a batch folder.
@@ -292,7 +292,7 @@ class _BatchJob:
 
 def _normal(obj) -> Any:
     """``obj`` as it reads back from JSON (tuples as lists, numpy scalars as numbers)."""
-    from .dataset.writer import _dumps
+    from .dataset.table_writer import _dumps
 
     return json.loads(_dumps(obj, None))
 
@@ -349,7 +349,7 @@ def _forget_truth() -> None:
 def _checked(folder: Path, run) -> tuple[dict | None, str]:
     """The manifest of the run folder when it is the complete, undamaged run ``run`` (else
     None), and why it is not, in words."""
-    from .dataset.read import DatasetError, check_dataset
+    from .dataset.check import DatasetError, check_dataset
 
     try:
         manifest = check_dataset(folder)
@@ -469,7 +469,7 @@ def generate_batch(
         ``scheduler`` given without dask.distributed installed.
     """
     from . import __version__
-    from .dataset.writer import parquet_options
+    from .dataset.table_writer import parquet_options
     from .pipeline import resolve
 
     integer = isinstance(runs, (int, np.integer)) and not isinstance(runs, bool)

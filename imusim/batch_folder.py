@@ -77,7 +77,7 @@ def run_folders(out: Path) -> list[int]:
 
 def write_json(path: Path, obj: dict) -> None:
     """Write ``obj`` to ``path`` atomically (a reader sees the old or the new file)."""
-    from .dataset.writer import _dumps
+    from .dataset.table_writer import _dumps
 
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(_dumps(obj) + "\n", encoding="utf-8")

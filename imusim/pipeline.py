@@ -21,7 +21,8 @@ from .core.contract import IMU, TRUTH, conventions
 from .dataset.writer import check_output, write_dataset
 from .motion.trajectory import Trajectory, build_trajectory
 from .profile import shipped
-from .profile.model import Profile, ProfileError, load_profile, profile_from_dict, replace_block
+from .profile.model import Profile, ProfileError
+from .profile.read import load_profile, profile_from_dict, replace_block
 from .sensors import Run, Sensor, plugins
 from .windows import truth_windows, window_workers
 
@@ -292,10 +293,9 @@ def generate(
     imu_grade : str, optional
         The former name of ``imu``.
     compression : str, optional
-        Parquet codec of the files, one of :data:`imusim.dataset.writer.COMPRESSIONS` (default
-        :data:`imusim.dataset.writer.DEFAULT_COMPRESSION`); ``"none"`` writes the uncompressed,
-        plain
-        files of the record.  The values are the same whatever the codec.
+        Parquet codec of the files, one of :data:`imusim.dataset.table_writer.COMPRESSIONS`
+        (default :data:`imusim.dataset.table_writer.DEFAULT_COMPRESSION`); ``"none"`` writes the
+        uncompressed, plain files of the record.  The values are the same whatever the codec.
     progress : callable, optional
         Called with the number of epochs of each window once it is computed (a progress bar).
     workers : int, optional

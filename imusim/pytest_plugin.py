@@ -85,7 +85,7 @@ class DatasetCache:
         checking every value again.
         """
         from .dataset.read import load
-        from .dataset.writer import _sha256
+        from .dataset.table_writer import _sha256
 
         try:
             m = json.loads((entry / "manifest.json").read_text(encoding="utf-8"))

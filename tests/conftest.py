@@ -50,7 +50,7 @@ TRAJECTORIES = ROOT / "trajectories"
 @functools.cache
 def shipped_trajectory(name: str):
     from imusim.motion.trajectory import build_trajectory
-    from imusim.profile.model import load_profile
+    from imusim.profile import load_profile
 
     path = TRAJECTORIES / f"{name}.yaml"
     return build_trajectory(load_profile(path), str(path))

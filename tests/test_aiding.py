@@ -22,15 +22,11 @@ from strategies import BASE_PROFILE
 from imusim import pipeline
 from imusim.cli import main
 from imusim.core.streams import stream
-from imusim.dataset.read import load, read_table
+from imusim.dataset import load, read_table
 from imusim.motion.trajectory import build_trajectory
 from imusim.nav import earth
 from imusim.nav import quaternion as quat
-from imusim.profile.model import (
-    Profile,
-    ProfileError,
-    profile_from_dict,
-)
+from imusim.profile import Profile, ProfileError, profile_from_dict
 from imusim.sensors.baro import BaroConfig, Barometer
 from imusim.sensors.epochs import EpochGrid
 from imusim.sensors.gauss_markov import GaussMarkov

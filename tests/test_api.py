@@ -17,7 +17,7 @@ from click.testing import CliRunner
 
 import imusim
 from imusim.cli import main
-from imusim.profile.model import ProfileError, load_profile
+from imusim.profile import ProfileError, load_profile
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "trajectories"

@@ -219,10 +219,10 @@ def test_a_failed_write_stops_the_workers_at_once(tmp_path, monkeypatch):
     traceback that still refers to the run's generator."""
     import errno
 
-    from imusim.dataset import writer
+    from imusim.dataset import table_writer, writer
 
     monkeypatch.setattr(windows, "PROCESSES", True)
-    real = writer._HashingFile.write
+    real = table_writer._HashingFile.write
     calls = []
 
     def filling(self, data):
@@ -231,7 +231,7 @@ def test_a_failed_write_stops_the_workers_at_once(tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(self, data)
 
-    monkeypatch.setattr(writer._HashingFile, "write", filling)
+    monkeypatch.setattr(table_writer._HashingFile, "write", filling)
     with pytest.raises(writer.DatasetWriteError) as info:
         generate("car", tmp_path / "car", chunk_epochs=2000, workers=2, **RUN)
     assert info.value.errno == errno.ENOSPC

@@ -9,8 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 from imusim.cli import main
-from imusim.dataset.read import check_dataset, load
-from imusim.dataset.writer import COMPRESSIONS, DEFAULT_COMPRESSION, parquet_options
+from imusim.dataset import check_dataset, load
+from imusim.dataset.table_writer import COMPRESSIONS, DEFAULT_COMPRESSION, parquet_options
 from imusim.pipeline import generate
 
 #: 30 s of the car with GNSS (bool and nullable columns) and a noisy IMU.

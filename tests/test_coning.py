@@ -18,7 +18,7 @@ from imusim.motion.trajectory import build_trajectory
 from imusim.nav import mechanization as mech
 from imusim.nav import quaternion as quat
 from imusim.nav.inverse import ideal_imu
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 INITIAL = {"lat_deg": 45.0, "lon_deg": 7.0, "alt_m": 300.0}
 

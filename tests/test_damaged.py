@@ -3,10 +3,9 @@
 One small dataset (a short car run at 20 Hz with a GNSS receiver and an outage, so that the
 nullable GNSS columns hold nulls) is generated once; each test copies it, damages the copy one
 way and runs ``imusim verify``, ``imusim allan`` (plain and ``--errors``), ``imusim.load`` and
-``imusim.dataset.read.load`` on it: exit status 2 or a :class:`~imusim.dataset.read.DatasetError`,
-one
+``imusim.dataset.load`` on it: exit status 2 or a :class:`~imusim.dataset.check.DatasetError`, one
 paragraph naming the file and the reason, no traceback, and the damaged folder left as it was.
-All of them go through :func:`imusim.dataset.read.check_dataset`.
+All of them go through :func:`imusim.dataset.check.check_dataset`.
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ import pytest
 from click.testing import CliRunner
 
 import imusim
+from imusim import dataset
 from imusim.cli import main
-from imusim.dataset import read as dataset
 from imusim.pipeline import generate
 
 PROFILE = """\

@@ -1,4 +1,4 @@
-"""Tests of imusim.dataset.read: round trip, schema metadata, refusal/replacement, atomicity."""
+"""Tests of imusim.dataset (writer, checker, readers): round trip, metadata, refusal, atomicity."""
 
 import hashlib
 import json
@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from imusim.core.contract import IMU, Column, Table
+from imusim.dataset import arrays as ds_arrays
 from imusim.dataset import read as ds
 from imusim.dataset.writer import registered_conventions
 from imusim.sensors.gnss import GNSS_COLUMNS, GNSS_TRUE_COLUMNS
@@ -99,7 +100,7 @@ def test_round_trip(tmp_path):
     assert loaded.manifest == m
 
     # Fast path without pandas gives the same arrays.
-    arrays = ds.read_table(out, "truth")
+    arrays = ds_arrays.read_table(out, "truth")
     assert list(arrays) == ds.TRUTH_COLUMNS
     assert arrays["lat"].tobytes() == _concat(chunks, "truth")["lat"].tobytes()
 
@@ -122,14 +123,14 @@ def test_units_in_schema_metadata(tmp_path):
     from imusim import __version__
 
     out = ds.write_dataset(tmp_path / "car", _chunks(), MANIFEST)
-    units = ds.column_units(out / "truth.parquet")
+    units = ds_arrays.column_units(out / "truth.parquet")
     assert list(units) == ds.TRUTH_COLUMNS
     assert units["t"] == "s"
     assert units["lat"] == "rad" and units["alt"] == "m"
     assert units["v_n"] == "m/s" and units["f_x"] == "m/s^2" and units["w_z"] == "rad/s"
     assert units["dv_y"] == "m/s" and units["dtheta_x"] == "rad" and units["q_w"] == "1"
     assert units["b_a_x"] == "m/s^2" and units["b_g_z"] == "rad/s"
-    assert ds.column_units(out / "gnss.parquet")["valid"] == "1"
+    assert ds_arrays.column_units(out / "gnss.parquet")["valid"] == "1"
 
     schema = pq.read_schema(out / "imu.parquet")
     fmeta = schema.field("f_x").metadata
@@ -246,7 +247,7 @@ def test_undocumented_column_is_refused(tmp_path):
     )
     loaded = ds.load(out, verify=False)  # a table the contract does not know
     assert loaded.gnss is None and list(loaded.tables) == ["baro"]
-    assert ds.column_units(out / "baro.parquet") == {"t": "s", "p": "Pa"}
+    assert ds_arrays.column_units(out / "baro.parquet") == {"t": "s", "p": "Pa"}
 
 
 def test_bad_manifest_fails_before_writing(tmp_path):
@@ -293,15 +294,16 @@ def test_write_and_read_table_do_not_import_pandas(tmp_path):
     code = f"""
 import sys
 import numpy as np
+from imusim.dataset import arrays as ds_arrays
 from imusim.dataset import read as ds
 from imusim.sensors.gnss import GNSS_COLUMNS
 assert "pandas" not in sys.modules
 g = {{c: np.zeros(3) for c in GNSS_COLUMNS}}
 g["valid"] = np.array([True, False, True])
 ds.write_dataset({str(tmp_path / "d")!r}, [{{"gnss": g}}], {{}})
-cols = ds.read_table({str(tmp_path / "d")!r}, "gnss")
+cols = ds_arrays.read_table({str(tmp_path / "d")!r}, "gnss")
 assert cols["valid"].tolist() == [True, False, True]
-ds.column_units({str(tmp_path / "d" / "gnss.parquet")!r})
+ds_arrays.column_units({str(tmp_path / "d" / "gnss.parquet")!r})
 print("pandas" in sys.modules)
 """
     res = subprocess.run(
@@ -319,7 +321,7 @@ def test_to_numpy_handles_offsets_and_chunks():
     v = rng.standard_normal(50) > 0
     fx = pa.chunked_array([pa.array(x[:20]), pa.array(x[20:])]).slice(3, 40)
     fv = pa.chunked_array([pa.array(v[:13]), pa.array(v[13:])]).slice(5, 40)
-    gx, gv = ds._to_numpy(fx), ds._to_numpy(fv)
+    gx, gv = ds_arrays._to_numpy(fx), ds_arrays._to_numpy(fv)
     assert gx.tobytes() == x[3:43].tobytes() and gx.flags.writeable
     np.testing.assert_array_equal(gv, v[5:45])
     assert gv.dtype == np.bool_

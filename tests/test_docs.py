@@ -444,7 +444,7 @@ def test_command_lines_read_prompts_continuations_and_exit_statuses():
 
 def test_load_profile_takes_a_shipped_name_and_an_existing_path_first(tmp_path, monkeypatch):
     """As the command line resolves ``--profile``: a file that exists wins over the name."""
-    from imusim.profile.model import load_profile
+    from imusim.profile import load_profile
     from imusim.profile.shipped import FOLDER
 
     shipped = yaml.safe_load((FOLDER / "car.yaml").read_text(encoding="utf-8"))

@@ -20,9 +20,10 @@ from click.testing import CliRunner
 from imusim.analysis import allan
 from imusim.cli import main
 from imusim.core.streams import stream
-from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS, read_table
+from imusim.dataset import read_table
+from imusim.dataset.read import IMU_COLUMNS, TRUTH_COLUMNS
 from imusim.pipeline import dataset_chunks, generate
-from imusim.profile.model import ProfileError, load_profile, profile_from_dict
+from imusim.profile import ProfileError, load_profile, profile_from_dict
 from imusim.sensors import imu as err
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -564,7 +565,7 @@ def test_calibration_recovers_scale_factor_and_misalignment_by_least_squares(tmp
 
 
 def test_adding_a_gnss_receiver_does_not_change_the_imu(tmp_path):
-    from imusim.profile.model import Profile
+    from imusim.profile import Profile
 
     if "gnss" not in Profile.model_fields:
         pytest.skip("no GNSS receiver in this profile model")

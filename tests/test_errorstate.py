@@ -205,7 +205,7 @@ def test_van_loan_against_a_closed_form():
 
 def _static(lat_deg=45.0, heading=0.0):
     from imusim.motion.trajectory import build_trajectory
-    from imusim.profile.model import profile_from_dict
+    from imusim.profile import profile_from_dict
 
     return build_trajectory(
         profile_from_dict(

@@ -14,10 +14,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from imusim.dataset.read import check_dataset, read_table
+from imusim.dataset import check_dataset, read_table
 from imusim.nav import earth
 from imusim.pipeline import generate
-from imusim.profile.model import ProfileError, profile_from_dict
+from imusim.profile import ProfileError, profile_from_dict
 from imusim.sensors.gnss import GNSS_ACCURACY_COLUMNS, GNSS_COLUMNS, GNSS_TRUE_COLUMNS, TABLE
 from imusim.sensors.noise import noise_model
 

@@ -25,7 +25,7 @@ from imusim.formats import export
 from imusim.motion.recorded.fit import Recorded, read_samples
 from imusim.nav import earth
 from imusim.nav import quaternion as quat
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 DURATION_S = 120.0
 START = "2025-06-01T00:00:00Z"

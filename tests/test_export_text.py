@@ -16,7 +16,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from imusim.dataset.read import column_units, load
+from imusim.dataset import column_units, load
 from imusim.formats import export
 from imusim.nav import earth
 from imusim.pipeline import generate

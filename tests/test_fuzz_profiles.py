@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from imusim.cli import main
 from imusim.motion.trajectory import build_trajectory
 from imusim.nav.inverse import ideal_imu
-from imusim.profile.model import ProfileError, profile_from_text
+from imusim.profile import ProfileError, profile_from_text
 
 #: Segments kept of each shipped profile: enough for every kind to appear, short to fly.
 KEEP_SEGMENTS = 8

@@ -28,7 +28,7 @@ from imusim.cli import main
 from imusim.motion.trajectory import build_trajectory
 from imusim.nav.inverse import _lobatto_points, _shortest_piece, ideal_imu
 from imusim.pipeline import generate
-from imusim.profile.model import ProfileError, load_profile, profile_from_dict, profile_from_text
+from imusim.profile import ProfileError, load_profile, profile_from_dict, profile_from_text
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -100,9 +100,15 @@ def test_the_package_has_no_import_cycle():
 
 def test_sensors_never_import_the_layers_above_them():
     above = {
+        "imusim.profile",
         "imusim.profile.model",
+        "imusim.profile.read",
         "imusim.pipeline",
+        "imusim.dataset",
+        "imusim.dataset.arrays",
+        "imusim.dataset.check",
         "imusim.dataset.read",
+        "imusim.dataset.table_writer",
         "imusim.dataset.writer",
         "imusim.cli",
     }
@@ -114,9 +120,13 @@ def test_sensors_never_import_the_layers_above_them():
 def test_the_core_never_names_a_sensor_module():
     core = {
         "imusim.profile.model",
+        "imusim.profile.read",
         "imusim.pipeline",
         "imusim.dataset.writer",
+        "imusim.dataset.table_writer",
         "imusim.dataset.read",
+        "imusim.dataset.check",
+        "imusim.dataset.arrays",
     }
     for name, deps in import_graph().items():
         if name in core:

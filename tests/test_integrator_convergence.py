@@ -18,7 +18,7 @@ from click.testing import CliRunner
 from scipy.integrate import quad
 
 from imusim.cli import main
-from imusim.dataset.read import read_table
+from imusim.dataset import read_table
 from imusim.nav import mechanization as mech
 from imusim.nav.inverse import ideal_imu
 

@@ -20,7 +20,7 @@ from strategies import moving_profile, static_profile
 from imusim.motion.trajectory import build_trajectory
 from imusim.nav import earth
 from imusim.nav.inverse import body_rates, ideal_imu
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 H = 1e-4  # finite-difference step [s]
 

@@ -24,9 +24,9 @@ from scipy.optimize import least_squares
 
 from imusim.cli import main
 from imusim.core import timebase
-from imusim.dataset.read import read_table
+from imusim.dataset import read_table
 from imusim.pipeline import generate
-from imusim.profile.model import ProfileError, profile_from_dict
+from imusim.profile import ProfileError, profile_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 CALIBRATION = yaml.safe_load((ROOT / "trajectories" / "calibration.yaml").read_text())

@@ -16,7 +16,7 @@ from imusim.analysis.montecarlo import analysis_imu, analyze, model_terms
 from imusim.dataset.read import IMU_COLUMNS
 from imusim.nav import errorstate as es
 from imusim.nav.inverse import truth_window
-from imusim.profile.model import load_profile
+from imusim.profile import load_profile
 from imusim.sensors.imu import ImuErrors, resolve_imu
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,7 +54,7 @@ def test_one_step_sensor_noise_matches_the_discretized_Q():
     1 / sqrt(N) (0.22%); the bounds below are 5 of those.
     """
     from imusim.motion.trajectory import build_trajectory
-    from imusim.profile.model import profile_from_dict
+    from imusim.profile import profile_from_dict
 
     rate = 100.0
     traj = build_trajectory(

@@ -11,7 +11,7 @@ import pytest
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
 from imusim.motion.trajectory import build_trajectory
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 #: A small multirotor-like flight, 5 s: slow, turning and climbing, with the preset on (the
 #: docs' 180 s flight cut short to keep the test fast; its round trip grows with the run, so

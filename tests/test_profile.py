@@ -1,4 +1,4 @@
-"""Tests of imusim.profile.model: the shipped profiles, defaults, round trip, error messages."""
+"""Tests of imusim.profile (model and read): the shipped profiles, defaults, round trip, errors."""
 
 import json
 import math
@@ -9,19 +9,16 @@ from pathlib import Path
 import pytest
 import yaml
 
+from imusim.profile import Profile, ProfileError, load_profile, profile_from_dict
 from imusim.profile.model import (
     DEFAULT_RAMP_S,
     Accelerate,
     Climb,
     Hold,
     Initial,
-    Profile,
-    ProfileError,
     Rotate,
     Straight,
     Turn,
-    load_profile,
-    profile_from_dict,
 )
 
 TRAJECTORIES = Path(__file__).resolve().parents[1] / "trajectories"

@@ -21,7 +21,7 @@ from imusim.motion.trajectory import build_trajectory
 from imusim.nav import earth
 from imusim.nav import quaternion as quat
 from imusim.nav.inverse import ideal_imu
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 LAT0, LON0 = math.radians(45.0), math.radians(7.0)
 R_M, R_N = (float(x) for x in earth.radii(LAT0))

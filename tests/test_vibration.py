@@ -22,7 +22,7 @@ from imusim.motion.vibration import Vibration, vibrate
 from imusim.nav import earth
 from imusim.nav import quaternion as quat
 from imusim.nav.inverse import body_rates
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 CAR = {
     "vehicle": "car",

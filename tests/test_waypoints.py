@@ -14,7 +14,7 @@ from imusim.core.messages import ProfileError
 from imusim.motion.trajectory import build_trajectory
 from imusim.nav import mechanization as mech
 from imusim.nav.inverse import body_rates, ideal_imu
-from imusim.profile.model import profile_from_dict
+from imusim.profile import profile_from_dict
 
 INITIAL = {"lat_deg": 45.0, "lon_deg": 7.0, "alt_m": 300.0, "heading_deg": 10.0}
 POINTS = [

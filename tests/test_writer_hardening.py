@@ -27,7 +27,7 @@ import pytest
 from click.testing import CliRunner
 
 from imusim.cli import main
-from imusim.dataset import folders, writer
+from imusim.dataset import folders, table_writer, writer
 from imusim.dataset import read as ds
 from imusim.sensors.gnss import GNSS_COLUMNS
 
@@ -62,7 +62,7 @@ def _load_complete(folder):
         [*manifest["files"], "manifest.json"]
     )
     for name, entry in manifest["files"].items():
-        assert writer._sha256(Path(folder) / name) == entry["sha256"], name
+        assert table_writer._sha256(Path(folder) / name) == entry["sha256"], name
     return manifest
 
 
@@ -271,7 +271,7 @@ def test_failure_while_closing_or_hashing_does_not_hang(tmp_path, monkeypatch, w
     if where == "close":
         monkeypatch.setattr(pq, "ParquetWriter", _CloseFails)
     elif where == "hash":
-        monkeypatch.setattr(writer._HashingFile, "hexdigest", _enospc)
+        monkeypatch.setattr(table_writer._HashingFile, "hexdigest", _enospc)
     else:
         real = Path.write_text
 
@@ -299,8 +299,8 @@ def test_abort_does_not_wait_for_a_busy_writer_with_a_full_queue(tmp_path, monke
     wait for imu, which waits for it (here up to 60 s, beyond the test's 30 s limit).
     """
     gate = threading.Event()
-    real_table = writer._TableWriter._table
-    real_abort = writer._TableWriter.abort
+    real_table = table_writer._TableWriter._table
+    real_abort = table_writer._TableWriter.abort
 
     def table(self, columns):
         if self.name == "imu":
@@ -314,8 +314,8 @@ def test_abort_does_not_wait_for_a_busy_writer_with_a_full_queue(tmp_path, monke
         if self.name == "imu":
             gate.set()
 
-    monkeypatch.setattr(writer._TableWriter, "_table", table)
-    monkeypatch.setattr(writer._TableWriter, "abort", abort)
+    monkeypatch.setattr(table_writer._TableWriter, "_table", table)
+    monkeypatch.setattr(table_writer._TableWriter, "abort", abort)
     try:
         result = _run_in_thread(lambda: ds.write_dataset(tmp_path / "car", _chunks(20), {}))
     finally:
@@ -327,7 +327,7 @@ def test_abort_does_not_wait_for_a_busy_writer_with_a_full_queue(tmp_path, monke
 
 def test_cli_full_disk_is_one_paragraph(tmp_path, monkeypatch):
     # The disk fills up under a table's file: the error comes back up through pyarrow.
-    monkeypatch.setattr(writer._HashingFile, "write", _enospc)
+    monkeypatch.setattr(table_writer._HashingFile, "write", _enospc)
     out = tmp_path / "car"
     r = CliRunner().invoke(
         main, ["generate", "--profile", str(_profile("car")), "--out", str(out), "--rate", "10"]

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.contract import IMU_COLUMNS
-from ..dataset.read import iter_row_groups
+from ..dataset.arrays import iter_row_groups
 from ..nav import earth
 from ..nav import errorstate as es
 from ..nav import mechanization as mech

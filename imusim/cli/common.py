@@ -226,11 +226,12 @@ def progress(total, desc, unit="it", quiet=False):
 def _open_dataset(dataset, names, require=None):
     """The manifest and the named tables (column -> array) of a checked dataset, or exit 2.
 
-    Every command that reads a dataset goes through :func:`imusim.dataset.read.check_dataset` first:
-    a damaged or changed dataset is refused, naming the file and the reason, before any number
-    is computed from it.
+    Every command that reads a dataset goes through :func:`imusim.dataset.check.check_dataset`
+    first: a damaged or changed dataset is refused, naming the file and the reason, before any
+    number is computed from it.
     """
-    from ..dataset.read import DatasetError, check_dataset, read_table
+    from ..dataset.arrays import read_table
+    from ..dataset.check import DatasetError, check_dataset
 
     try:
         manifest = check_dataset(dataset, require=names if require is None else require)
@@ -291,7 +292,7 @@ def _save_figure(fig, plot_path):
 
 def _read_stdin_profile():
     """The profile on standard input, read within the size limit (its name: ``stdin``)."""
-    from ..profile.model import MAX_PROFILE_BYTES, ProfileError, profile_from_text
+    from ..profile.read import MAX_PROFILE_BYTES, ProfileError, profile_from_text
 
     data = sys.stdin.buffer.read(MAX_PROFILE_BYTES + 1)
     try:

@@ -75,7 +75,8 @@ def filter_(
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     from ..analysis.filter import FilterError, FilterOptions, run_filter, write_solution
-    from ..dataset.read import DatasetError, load
+    from ..dataset.check import DatasetError
+    from ..dataset.read import load
 
     if seed is not None and seed < 0:
         _fail(f"filter --seed: must be a non-negative integer, got {seed}")

@@ -227,7 +227,7 @@ def profiles(as_json):
     """List the shipped profiles: name, description, vehicle, duration and sensors."""
     from ..motion.trajectory import build_trajectory
     from ..profile import shipped
-    from ..profile.model import load_profile
+    from ..profile.read import load_profile
 
     rows = []
     for name in shipped.names():

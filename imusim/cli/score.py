@@ -66,7 +66,7 @@ def score(dataset, solution, as_json, plot_path, keys_file, key_values):
     consistency per block and a verdict.
     """
     from ..analysis.score import score as sc
-    from ..dataset.read import DatasetError
+    from ..dataset.check import DatasetError
 
     _check_plot_path(plot_path)
     started = time.perf_counter()

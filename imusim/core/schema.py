@@ -2,7 +2,7 @@
 
 Numbers are real numbers (not true/false, not text) and finite; models refuse unknown keys and
 are frozen.  A validator reports problems at key paths relative to its own model through
-:func:`issues`, which :mod:`imusim.profile.model` turns into the user's full key paths and lines.
+:func:`issues`, which :mod:`imusim.profile.read` turns into the user's full key paths and lines.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The manifest's own fields, checked before any command reads them.
 
-:func:`imusim.dataset.read.check_dataset` checks ``files`` and ``conventions`` and every table; this
-module checks the rest of ``manifest.json`` that a command reads: the resolved ``profile`` (it
-must validate with the profile model, and its sensors must fit the run), ``imu_rate_hz``,
+:func:`imusim.dataset.check.check_dataset` checks ``files`` and ``conventions`` and every table;
+this module checks the rest of ``manifest.json`` that a command reads: the resolved ``profile``
+(it must validate with the profile model, and its sensors must fit the run), ``imu_rate_hz``,
 ``duration_s``, ``seed``, ``imu_model`` and ``time.start_time_utc``, each for presence, type and
 range, and against the tables: the IMU table's ``t`` steps by ``1 / imu_rate_hz``, its last ``t``
 is ``duration_s``, each aiding sensor's table steps by ``1 / rate_hz`` of its block, and the
@@ -26,9 +26,9 @@ __all__ = ["FieldError", "check_fields"]
 class FieldError(ValueError):
     """A manifest field that is missing, malformed or disagrees with the tables.
 
-    :func:`imusim.dataset.read.check_dataset` raises it as its
-    :class:`imusim.dataset.read.DatasetError`
-    (this module does not import :mod:`imusim.dataset.read`, which imports it).
+    :func:`imusim.dataset.check.check_dataset` raises it as its
+    :class:`imusim.dataset.check.DatasetError`
+    (this module does not import :mod:`imusim.dataset.check`, which imports it).
     """
 
     def __init__(self, path, reason: str):
@@ -111,7 +111,8 @@ def _check_profile(mpath: Path, manifest: dict):
     ``constant_gravity_mps2``, ``start_time`` and each sensor block) and no other key.
     """
     from ..core.messages import ProfileError, describe
-    from ..profile.model import MAX_GRAVITY_MPS2, profile_from_dict
+    from ..profile.model import MAX_GRAVITY_MPS2
+    from ..profile.read import profile_from_dict
     from ..sensors import plugins
 
     block = manifest.get("profile", _MISSING)
@@ -169,7 +170,7 @@ def _check_profile(mpath: Path, manifest: dict):
         try:
             configs[plugin.key] = plugin.config.model_validate(block[plugin.key])
         except ValidationError as exc:
-            from ..profile.model import _issues_from
+            from ..profile.read import _issues_from
 
             _profile_issues(mpath, [((plugin.key, *loc), m) for loc, _, m in _issues_from(exc)])
     return None, configs
@@ -209,7 +210,7 @@ def _profile_issues(mpath: Path, issues) -> None:
 def check_fields(path: str | Path, manifest: dict) -> None:
     """Check the manifest fields the commands read against their types, ranges and the tables.
 
-    Called by :func:`imusim.dataset.read.check_dataset` once the files are known to be intact.
+    Called by :func:`imusim.dataset.check.check_dataset` once the files are known to be intact.
     Required: ``profile`` (an object) and an IMU rate (``imu_rate_hz``, or the profile's when
     the top level has none).  Optional, checked when present: ``duration_s``, ``seed``,
     ``imu_model``, ``time`` (without it the start is the profile's ``start_time`` or

@@ -13,7 +13,7 @@
 
 Every export is checked before anything is written (the format, its options, the optional
 package it needs, the target and the dataset itself, with
-:func:`imusim.dataset.read.check_dataset`),
+:func:`imusim.dataset.check.check_dataset`),
 streams the dataset row group by row group (bounded memory whatever the length of the run), and
 is atomic: it is built under a hidden name beside the target and moved into place when complete.
 An existing target is refused unless ``force`` is given, and then only an earlier export of the
@@ -132,13 +132,13 @@ def export(
         One paragraph: an unknown format or option, a bad option value, a missing optional
         package (:class:`ExportDependencyError`), an existing target
         (:class:`ExportExistsError`), a missing or damaged dataset (the message of
-        :class:`imusim.dataset.read.DatasetError`), or a file-system failure.  Nothing is written.
+        :class:`imusim.dataset.check.DatasetError`), or a file-system failure.  Nothing is written.
     """
     import pyarrow as pa
 
     from .. import __version__
     from ..core.interrupt import SignalGuard
-    from ..dataset.read import DatasetError, check_dataset
+    from ..dataset.check import DatasetError, check_dataset
     from .common import ExportError, Progress, Source, Staging, check_target
 
     module = _module(fmt)

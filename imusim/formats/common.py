@@ -13,7 +13,7 @@
   plus round(t 1e9) ns in integer arithmetic, as :meth:`imusim.dataset.read.Dataset.utc` computes
   them (a float of epoch nanoseconds would resolve only 256 ns).
 - **Streaming.** :func:`windows` walks the IMU table row group by row group
-  (:func:`imusim.dataset.read.iter_row_groups`) and hands each window the rows of the other tables
+  (:func:`imusim.dataset.arrays.iter_row_groups`) and hands each window the rows of the other tables
   up to its last epoch: memory is bounded by a row group whatever the length of the run.
 - **Atomic output.** :class:`Staging` builds the export in a hidden folder beside the target and
   renames it into place when complete; it replaces only an earlier export of the same format,
@@ -115,7 +115,7 @@ class Source:
     path : Path
         The dataset folder.
     manifest : dict
-        Its manifest, as :func:`imusim.dataset.read.check_dataset` returned it.
+        Its manifest, as :func:`imusim.dataset.check.check_dataset` returned it.
     """
 
     def __init__(self, path: Path, manifest: dict):
@@ -196,7 +196,7 @@ class _Cursor:
     """Reads a table forward by row group and hands out its rows up to a time."""
 
     def __init__(self, path: Path, name: str, columns):
-        from ..dataset.read import iter_row_groups
+        from ..dataset.arrays import iter_row_groups
 
         self._groups = iter_row_groups(path, name, columns)
         self._buf: dict[str, np.ndarray] | None = None
@@ -259,7 +259,7 @@ def windows(
         epoch.  The rows of a table after the driver's last epoch (none in an imusim dataset)
         come in one more window, whose driver part is empty.
     """
-    from ..dataset.read import iter_row_groups
+    from ..dataset.arrays import iter_row_groups
 
     def cols(names):
         return None if names is None else list(dict.fromkeys(["t", *names]))

@@ -29,7 +29,7 @@ def headers(source, name: str) -> list[str]:
     """``"<column> [<unit>]"`` for each column of a table, in file order."""
     import pyarrow.parquet as pq
 
-    from ..dataset.read import column_units
+    from ..dataset.arrays import column_units
 
     path = source.path / f"{name}.parquet"
     units = column_units(path)
@@ -43,7 +43,7 @@ def progress_total(source) -> int:
 
 def write(source, work, opts: Mapping[str, Any], progress) -> dict[str, Any]:
     """Write the CSV folder ``work``; return the marker info."""
-    from ..dataset.read import iter_row_groups
+    from ..dataset.arrays import iter_row_groups
 
     work.mkdir()
     for name in source.tables:

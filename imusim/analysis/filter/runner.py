@@ -291,7 +291,7 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
     FilterError
         A dataset the filter cannot use (no GNSS, measurements off the IMU epochs, a clipped
         IMU, a bad option).
-    imusim.dataset.read.DatasetError
+    imusim.dataset.check.DatasetError
         A damaged dataset folder.
     """
     import pandas as pd

@@ -352,7 +352,7 @@ def score(dataset, solution, keys: Mapping | None = None) -> Score:
     ------
     SolutionError
         A solution that cannot be read, or times outside the truth.
-    imusim.dataset.read.DatasetError
+    imusim.dataset.check.DatasetError
         A damaged dataset folder.
     """
     ds, name = _as_dataset(dataset)

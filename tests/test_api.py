@@ -71,6 +71,43 @@ def test_to_parquet_writes_the_files_of_generate(tmp_path):
         assert digest == hashlib.sha256((c / f.name).read_bytes()).hexdigest(), f.name
 
 
+def test_the_packages_give_their_public_names_on_first_use():
+    import imusim.dataset
+    import imusim.profile
+    from imusim.dataset import arrays, check, read
+    from imusim.profile import model
+    from imusim.profile import read as profile_read
+
+    homes = {
+        imusim.dataset: {"load": read, "Dataset": read, "DatasetError": check},
+        imusim.profile: {"load_profile": profile_read, "Profile": model},
+    }
+    homes[imusim.dataset].update(check_dataset=check, read_table=arrays, iter_row_groups=arrays)
+    homes[imusim.profile].update(profile_from_dict=profile_read, profile_from_text=profile_read)
+    for package, names in homes.items():
+        for name, module in names.items():
+            assert getattr(package, name) is getattr(module, name), name
+        assert set(package.__all__) <= set(dir(package))
+        with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+            package.nothing  # noqa: B018
+    assert imusim.load is read.load
+
+
+def test_a_submodule_does_not_import_the_package_exports():
+    # The exports are lazy: the shipped profiles' names need neither pydantic nor the sensors,
+    # the output folders neither pyarrow nor the readers.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, imusim.profile.shipped, imusim.dataset.folders; "
+        "print(sorted(m for m in ('pydantic', 'pyarrow', 'imusim.profile.model', "
+        "'imusim.dataset.read') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
 def test_a_profile_by_name_path_dict_or_model():
     by_name = imusim.simulate("static", duration_s=2)
     by_file = imusim.simulate("static.yaml", duration_s=2)

@@ -246,15 +246,15 @@ def _check_file(path: Path, fname: str, entry: Mapping[str, Any], table: Table, 
 def check_dataset(path: str | os.PathLike, require: Iterable[str] = ()) -> dict:
     """Check a dataset folder before anything is computed from it; return its manifest.
 
-    The one checker behind ``imusim verify``, ``imusim allan`` and :func:`load`: the manifest
-    parses and is an imusim manifest; every file it lists is present, with the listed row count
-    and sha256; its columns are those the contract lists for its table, in order, of the
-    contract's types; every value is finite (NaN or null only in nullable columns); ``t`` is
-    strictly increasing; ``truth`` and ``imu`` hold the same epochs row for row; the fields the
-    commands read (profile, rates, start time ...) are valid and agree with the tables
-    (:func:`imusim.dataset.manifest.check_fields`).  Reads every
-    file once for the digest and once, row group by row group, for the values (memory stays
-    bounded).
+    The one checker behind ``imusim verify``, ``imusim allan`` and
+    :func:`~imusim.dataset.read.load`: the manifest parses and is an imusim manifest; every file
+    it lists is present, with the listed row count and sha256; its columns are those the
+    contract lists for its table, in order, of the contract's types; every value is finite (NaN
+    or null only in nullable columns); ``t`` is strictly increasing; ``truth`` and ``imu`` hold
+    the same epochs row for row; the fields the commands read (profile, rates, start time ...)
+    are valid and agree with the tables (:func:`imusim.dataset.manifest.check_fields`).  Reads
+    every file once for the digest and once, row group by row group, for the values (memory
+    stays bounded).
 
     Parameters
     ----------

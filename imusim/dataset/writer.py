@@ -131,7 +131,8 @@ def write_dataset(
         The conventions written into the manifest and every file (default
         :func:`registered_conventions`).
     compression : str, optional
-        Parquet codec, one of :data:`COMPRESSIONS` (default :data:`DEFAULT_COMPRESSION`);
+        Parquet codec, one of :data:`~imusim.dataset.table_writer.COMPRESSIONS` (default
+        :data:`~imusim.dataset.table_writer.DEFAULT_COMPRESSION`);
         ``"none"`` writes the plain, uncompressed files of the record. Readers need nothing.
     threads : bool, optional
         Encode each table in its background thread (default), or in the caller's thread as each

@@ -1,4 +1,4 @@
-"""Tests of imusim.profile.model: the shipped profiles, defaults, round trip, error messages."""
+"""Tests of imusim.profile (model and read): the shipped profiles, defaults, round trip, errors."""
 
 import json
 import math
@@ -9,19 +9,16 @@ from pathlib import Path
 import pytest
 import yaml
 
+from imusim.profile import Profile, ProfileError, load_profile, profile_from_dict
 from imusim.profile.model import (
     DEFAULT_RAMP_S,
     Accelerate,
     Climb,
     Hold,
     Initial,
-    Profile,
-    ProfileError,
     Rotate,
     Straight,
     Turn,
-    load_profile,
-    profile_from_dict,
 )
 
 TRAJECTORIES = Path(__file__).resolve().parents[1] / "trajectories"
@@ -519,7 +516,7 @@ def test_profile_from_dict_errors_name_the_source():
 
 
 def test_docs_example_is_valid():
-    docs = (TRAJECTORIES.parents[1] / "docs" / "profiles.md").read_text()
+    docs = (TRAJECTORIES.parent / "docs" / "profiles.md").read_text()
     example = docs.split("```yaml\n", 1)[1].split("```", 1)[0]
     p = profile_from_dict(yaml.safe_load(example), source="docs/profiles.md")
     assert [s.kind for s in p.segments][:4] == ["hold", "accelerate", "straight", "turn"]

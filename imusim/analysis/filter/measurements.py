@@ -74,11 +74,12 @@ def rate_jacobian(lay: StateLayout, w) -> np.ndarray:
 
 class Points:
     """The mechanized state at some epochs of an interval: lat, lon, alt (m,), v (m, 3),
-    q (m, 4), w (m, 3) the compensated rate samples, and T_b^n."""
+    q (m, 4), w (m, 3) the compensated rate samples, and T_b^n (m, 3, 3), computed from q
+    unless given."""
 
-    def __init__(self, lat, lon, alt, v, q, w):
+    def __init__(self, lat, lon, alt, v, q, w, C=None):
         self.lat, self.lon, self.alt, self.v, self.q, self.w = lat, lon, alt, v, q, w
-        self.C = quat.to_dcm(q)
+        self.C = quat.to_dcm(q) if C is None else C
 
 
 def gnss(pt: Points, est, fix, lay: StateLayout, s: Sensors, augmented: bool):
@@ -207,7 +208,8 @@ def update(P, x, H, dz, R):
     PHt = P @ H.T
     S = H @ PHt
     S.flat[:: len(R) + 1] += R
-    K = np.linalg.solve(S, PHt.T).T  # S is symmetric
+    # S is at most a few rows wide: its inverse costs less than a solve's checks.
+    K = PHt @ np.linalg.inv(S)
     x = x + K @ (dz - H @ x)
     P = P - K @ PHt.T
     return x, 0.5 * (P + P.T)

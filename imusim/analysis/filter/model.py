@@ -25,8 +25,8 @@ random constant F = 0 and the density of its random walk (0 for E).
 
 The covariance is propagated over an interval with F and G frozen there (the nav blocks at the
 interval's midpoint, the IMU-error columns at their mean over the interval) and discretized
-exactly by Van Loan (:func:`imusim.nav.errorstate.discretize`) for a base step; the steps between
-measurement epochs are whole multiples of it, composed exactly (:class:`Discretized`).
+exactly (the Van Loan integral's series, :func:`series_discretize`) for a base step; the steps
+between measurement epochs are whole multiples of it, composed exactly (:class:`Discretized`).
 """
 
 from __future__ import annotations
@@ -40,7 +40,14 @@ from ...nav import earth
 from ...nav import errorstate as es
 from .params import Sensors, gm
 
-__all__ = ["Discretized", "ProcessModel", "StateLayout", "initial_covariance", "state_layout"]
+__all__ = [
+    "Discretized",
+    "ProcessModel",
+    "StateLayout",
+    "initial_covariance",
+    "series_discretize",
+    "state_layout",
+]
 
 POS, VEL, ATT, BA, BG = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
 _AXES = "xyz"
@@ -219,13 +226,13 @@ def initial_covariance(lay: StateLayout, s: Sensors, lat, alt, sig) -> np.ndarra
 class Discretized:
     """Phi and Q_k of an interval's frozen F, G, Q for any whole number of base steps.
 
-    One Van Loan exponential for the base step (:func:`imusim.nav.errorstate.discretize`); k steps
-    compose exactly, Phi_(a+b) = Phi_b Phi_a and Q_(a+b) = Phi_b Q_a Phi_b^T + Q_b, by binary
-    doubling, and every k asked for is kept.
+    The base step is discretized to rounding by the series of the Van Loan integral
+    (:func:`series_discretize`); k steps compose exactly, Phi_(a+b) = Phi_b Phi_a and
+    Q_(a+b) = Phi_b Q_a Phi_b^T + Q_b, by binary doubling, and every k asked for is kept.
     """
 
     def __init__(self, F, G, Qc, base_dt):
-        Phi, Qd = es.discretize(F, G, Qc, base_dt)
+        Phi, Qd = series_discretize(F, _noise_input(G, Qc), base_dt)
         self._pow = [(Phi, Qd)]  # 2^i base steps
         self._cache = {1: (Phi, Qd)}
 
@@ -249,6 +256,54 @@ class Discretized:
                 i += 1
             self._cache[k] = (out[0], _sym(out[1]))
         return self._cache[k]
+
+
+def _noise_input(G, Qc):
+    """W = G Qc G^T, the noise's density in the state."""
+    return G @ Qc @ G.T
+
+
+#: Taylor order and the largest ||F h||_1 of the series step: the first term left out is at
+#: most 0.25^13 / 13! ~ 2e-18 of the sum (times e^0.25), far below rounding.
+_ORDER, _STEP_NORM = 12, 0.25
+
+
+def series_discretize(F, W, dt):
+    """Phi = exp(F dt) and Q_k = int_0^dt exp(F s) W exp(F s)^T ds, to rounding.
+
+    The same two matrices as Van Loan's exponential of [[-F, W], [0, F^T]] dt
+    (:func:`imusim.nav.errorstate.discretize`), without the 2n-wide exponential: for a step
+    h = dt / 2^s with ||F h||_1 <= 0.25 both are Taylor series,
+
+        Phi(h) = sum_k (F h)^k / k!,
+        Q(h)   = sum_k h^(k+1) / (k+1)! L_k,   L_0 = W,  L_k = F L_(k-1) + L_(k-1) F^T
+
+    (L_k is the k-th derivative of exp(F s) W exp(F s)^T at s = 0), each term from the last
+    by T_k = (F h T_(k-1) + (F h T_(k-1))^T) / (k + 1): one product per term and series.
+    Then s doublings, Phi(2h) = Phi(h)^2, Q(2h) = Phi(h) Q(h) Phi(h)^T + Q(h), exact
+    compositions.  About 40 products of n x n: a tenth of the cost of the 2n-wide
+    exponential at n = 43.
+    """
+    F = np.asarray(F, dtype=float)
+    n = F.shape[0]
+    norm = float(np.abs(F).sum(axis=0).max()) * dt
+    s = max(0, math.ceil(math.log2(norm / _STEP_NORM))) if norm > _STEP_NORM else 0
+    h = dt / 2.0**s
+    Fh = F * h
+    Phi = np.eye(n)
+    term = np.eye(n)
+    T = np.asarray(W, dtype=float) * h
+    Q = T.copy()
+    for k in range(1, _ORDER + 1):
+        term = (Fh @ term) / k
+        Phi += term
+        FT = Fh @ T
+        T = (FT + FT.T) / (k + 1)
+        Q += T
+    for _ in range(s):
+        Q = Phi @ Q @ Phi.T + Q
+        Phi = Phi @ Phi
+    return Phi, _sym(Q)
 
 
 def _sym(P):

@@ -347,40 +347,45 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
     track = None  # the previous interval's last samples (the odometer's counting interval)
 
     def predictions(win, k0, k1, B_n):
-        """{k: [(H, dz, R), ...]} of every measurement in (k0, k1] (or at k0 = k1 = 0),
-        predicted from the mechanized window in one vectorized call per sensor."""
-        per = {}
+        """Every measurement row in (k0, k1] (or at k0 = k1 = 0), predicted from the
+        mechanized window in one vectorized call per sensor and stacked in epoch order:
+        (epochs (r,), H (r, n), delta_z (r,), R (r,))."""
+        parts = []
+        C = None
         for name, (ks, vals) in events.items():
             lo, hi = np.searchsorted(ks, [k0 + (k1 > k0), k1 + 1])
             if hi <= lo:
                 continue
             kk = ks[lo:hi]
             j = kk - k0
-            pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j])
+            if C is None:  # T_b^n of the window's rows, once for every sensor
+                C = quat.to_dcm(win.q)
+            pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j], C[j])
             z = vals[lo:hi]
             if name == "gnss":
-                res = gnss(pt, est, z, lay, s, aug)
+                H, dz, R = gnss(pt, est, z, lay, s, aug)
             elif name == "odometer":
-                res = odometer(pt, _track(track, win), z, t_imu[kk], lay, s)
+                H, dz, R = odometer(pt, _track(track, win), z, t_imu[kk], lay, s)
             elif name == "baro":
-                res = baro(pt, est, z, lay, s)
+                H, dz, R = baro(pt, est, z, lay, s)
             else:
-                res = magnetometer(pt, est, z, B_n, lay, s)
+                H, dz, R = magnetometer(pt, est, z, B_n, lay, s)
             counts[name] += len(kk)
-            for i, k in enumerate(kk.tolist()):
-                per.setdefault(k, []).append((res[0][i], res[1][i], res[2][i]))
-        return per
+            d = H.shape[1]
+            parts.append((np.repeat(kk, d), H.reshape(-1, lay.n), dz.reshape(-1), R.reshape(-1)))
+        if not parts:
+            return np.zeros(0, int), np.zeros((0, lay.n)), np.zeros(0), np.zeros(0)
+        if len(parts) == 1:
+            return parts[0]
+        rows = np.concatenate([p[0] for p in parts])
+        order = np.argsort(rows, kind="stable")
+        return tuple(np.concatenate([p[i] for p in parts])[order] for i in range(4))
 
     def update_at(k, per, x, P):
-        parts = per.get(k)
-        if parts:
-            if len(parts) == 1:
-                H, dz, R = parts[0]
-            else:
-                H = np.concatenate([p[0] for p in parts])
-                dz = np.concatenate([p[1] for p in parts])
-                R = np.concatenate([p[2] for p in parts])
-            x, P = update(P, x, H, dz, R)
+        rows, H, dz, R = per
+        a, b = np.searchsorted(rows, [k, k + 1])
+        if b > a:
+            x, P = update(P, x, H[a:b], dz[a:b], R[a:b])
         return x, P
 
     def record(win, k0, rows, X, Ps):

@@ -116,24 +116,35 @@ GRADES = ("consumer", "automotive", "industrial", "tactical", "navigation")
 
 
 def table(runs, duration_s, processes):
-    """Every shipped profile with GNSS x every grade, as shipped: ANEES per block and its
-    bounds chi2.ppf(0.025 / 0.975, 3 N) / N."""
+    """Every shipped profile with GNSS x every grade, as shipped: the time-averaged ANEES per
+    block over the runs against its bounds chi2.ppf(0.025 / 0.975, 3 N) / N, the block's
+    verdict, and the share of epochs whose ANEES is inside the bounds.  A cell the filter
+    refuses (a clipping IMU) says so."""
     from imusim.profile.shipped import names as shipped
 
     names = [n for n in shipped() if "gnss" in yaml.safe_load(
         (ROOT / "trajectories" / f"{n}.yaml").read_text())]  # fmt: skip
-    print(f"{runs} runs of {duration_s:g} s per row, 100 Hz as shipped")
+    print(f"{runs} runs of {duration_s:g} s per row, each profile at its own IMU rate")
     print("| profile | grade | position | velocity | attitude | 95% bounds | verdict |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name in names:
         for grade in GRADES:
             prof = yaml.safe_load((ROOT / "trajectories" / f"{name}.yaml").read_text())
             prof["imu"] = {"grade": grade}
-            res = ekf.monte_carlo(prof, runs, processes=processes, duration_s=duration_s)
+            try:
+                res = ekf.monte_carlo(prof, runs, processes=processes, duration_s=duration_s)
+            except ekf.FilterError as exc:
+                reason = str(exc).split(": ", 1)[-1].split(";")[0]
+                print(f"| {name} | {grade} | - | - | - | - | refused: {reason} |", flush=True)
+                continue
             c = res["filter"].summary["consistency"]
+            cells = [
+                f"{c[b]['anees']:.2f} {c[b]['verdict']} ({c[b]['inside_fraction']:.0%} in)"
+                for b in ("pos", "v", "att")
+            ]
             print(
-                f"| {name} | {grade} | {c['pos']['anees']:.2f} | {c['v']['anees']:.2f} | "
-                f"{c['att']['anees']:.2f} | [{c['pos']['lower']:.2f}, {c['pos']['upper']:.2f}] "
+                f"| {name} | {grade} | {' | '.join(cells)} | "
+                f"[{c['pos']['lower']:.2f}, {c['pos']['upper']:.2f}] "
                 f"| {res['filter'].summary['verdict']} |",
                 flush=True,
             )

@@ -27,6 +27,27 @@ The covariance is propagated over an interval with F and G frozen there (the nav
 interval's midpoint, the IMU-error columns at their mean over the interval) and discretized
 exactly (the Van Loan integral's series, :func:`series_discretize`) for a base step; the steps
 between measurement epochs are whole multiples of it, composed exactly (:class:`Discretized`).
+
+**The receiver's error states against the generator** (:mod:`imusim.sensors.gnss`,
+:mod:`imusim.sensors.gauss_markov`).  The generator's Gauss-Markov position error is the exact
+AR(1) recursion g_0 ~ N(0, sigma^2), g_k = phi g_(k-1) + q w_k at the receiver's dt, phi =
+exp(-dt / tau), q^2 = sigma^2 (1 - phi^2), from its own random stream.  The filter's state has
+F = -1 / tau and the density 2 sigma^2 / tau, whose exact discretization over dt is Phi = exp(-dt
+/ tau) = phi and Q = int_0^dt exp(-2 s / tau) 2 sigma^2 / tau ds = sigma^2 (1 - exp(-2 dt / tau))
+= q^2: the same recursion, at any step (the base step divides the receiver's dt, and the
+composition is exact); P0 = sigma^2 is the stationary variance the first sample is drawn from.
+The filter's initial navigation error is drawn from P0 with its own seed (runner), the
+receiver's error from the stream ``("gnss", "position_gm")``: independent in both, as P0's zero
+cross-covariance says.  The solution's position and the covariance written are both the IMU's
+(the mechanized point corrected by x_hat, and P[pos] mapped to NED metres), and the score
+compares them with the truth table's, also the IMU's; the antenna enters only through h and H
+(the lever arm, :mod:`imusim.analysis.filter.measurements`).  What is left is observability:
+the fixes measure the sum of the position error and the receiver's error, white noise aside,
+and only the receiver's decay (tau = 600 s for ``standalone``) and the dynamics separate them,
+so over a run of 300 s the position error is nearly one draw, held: a run's position NEES is
+about one chi-square(3) value (mean 3, variance 6), and the mean of N runs scatters by sqrt(6 /
+N) (1.2 over 4 runs, 0.7 over 12).  tests/test_filter_model.py checks phi, q^2 and P0 against
+the generator's own numbers.
 """
 
 from __future__ import annotations
@@ -281,8 +302,8 @@ def series_discretize(F, W, dt):
     (L_k is the k-th derivative of exp(F s) W exp(F s)^T at s = 0), each term from the last
     by T_k = (F h T_(k-1) + (F h T_(k-1))^T) / (k + 1): one product per term and series.
     Then s doublings, Phi(2h) = Phi(h)^2, Q(2h) = Phi(h) Q(h) Phi(h)^T + Q(h), exact
-    compositions.  About 40 products of n x n: a tenth of the cost of the 2n-wide
-    exponential at n = 43.
+    compositions.  About 35 products of n x n: at n = 43 about the cost of the 2n-wide
+    exponential (1.1 against 1.3 ms), without importing scipy (0.3 s or more per command).
     """
     F = np.asarray(F, dtype=float)
     n = F.shape[0]

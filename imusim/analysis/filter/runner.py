@@ -358,8 +358,9 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
                 continue
             kk = ks[lo:hi]
             j = kk - k0
-            if C is None:  # T_b^n of the window's rows, once for every sensor
-                C = quat.to_dcm(win.q)
+            if C is None:  # T_b^n of the window's rows, once for every sensor (the
+                # mechanization's own at the sample intervals' starts, and the last row's)
+                C = np.concatenate([win.C, quat.to_dcm(win.q[-1:])])
             pt = Points(win.lat[j], win.lon[j], win.alt[j], win.v[j], win.q[j], win.w[j], C[j])
             z = vals[lo:hi]
             if name == "gnss":

@@ -12,9 +12,13 @@ the bounds, and the ANEES over the GNSS outage alone.
   without scale factor and misalignment, the GNSS error states on and off; and the shipped
   automotive IMU as it is (with the scale factor and misalignment the filter does not model).
 
-Usage: ``python benchmarks/filter_consistency.py [--set tests|heavy|all] [--runs N]
-[--heavy-runs N] [--processes P]``.  The ``tests`` set takes about a minute on 2 free cores, the
-``heavy`` one about 20 s of CPU per run and variant.
+* ``table``: every shipped profile with GNSS x every grade as shipped, ``--runs`` runs of
+  ``--duration`` s each (docs/score.md's table: 12 runs of 180 s, about 10 minutes on two
+  worker processes); a cell the filter refuses says so.
+
+Usage: ``python benchmarks/filter_consistency.py [--set tests|heavy|all|table] [--runs N]
+[--heavy-runs N] [--duration S] [--processes P]``.  The ``tests`` set takes about a minute
+on 2 free cores, the ``heavy`` one about 20 s of CPU per run and variant.
 """
 
 from __future__ import annotations

@@ -7,8 +7,8 @@ Over each one the compensated IMU is flown in one vectorized call
 (:meth:`imusim.analysis.filter.model.ProcessModel.F_and_G`).  The measurement epochs inside it
 (GNSS,
 odometer, barometer, magnetometer, on IMU epochs) cut it into steps that are whole multiples of
-one base step (their greatest common divisor in IMU samples), discretized once by Van Loan and
-composed exactly (:class:`imusim.analysis.filter.model.Discretized`).
+one base step (their greatest common divisor in IMU samples), discretized once (the Van Loan
+integral's series) and composed exactly (:class:`imusim.analysis.filter.model.Discretized`).
 
 **Updates between feedbacks.**  Within an interval the mechanized trajectory is fixed and the
 error estimate x_hat is carried: x_hat <- Phi x_hat, P <- Phi P Phi^T + Q_k from one epoch to

@@ -24,10 +24,10 @@ from .dataset.folders import make_parents, remove_created
 from .dataset.ownership import (
     FolderBusyError,
     claim,
-    enclosing_imusim_folder,
     foreign_entries,
     listed_files,
     looks_like_batch,
+    nesting_problem,
     release,
 )
 
@@ -189,14 +189,9 @@ def _check_folder(out: Path) -> None:
 
 
 def _check_not_nested(out: Path) -> None:
-    found = enclosing_imusim_folder(out)
-    if found is not None:
-        folder, kind = found
-        raise BatchError(
-            f"{out} is inside {folder}, which is an imusim {kind}; a batch written there "
-            f"would become foreign files of that {kind} (which its checks and --force then "
-            "refuse): choose an output path outside it."
-        )
+    problem = nesting_problem(out, "batch")
+    if problem is not None:
+        raise BatchError(problem)
 
 
 def prepare(

@@ -18,7 +18,8 @@ import numpy as np
 from . import __version__
 from .core import timebase
 from .core.contract import IMU, TRUTH, conventions
-from .dataset.writer import check_output, write_dataset
+from .dataset.ownership import nesting_problem
+from .dataset.writer import DatasetExistsError, check_output, write_dataset
 from .motion.trajectory import Trajectory, build_trajectory
 from .profile import shipped
 from .profile.model import Profile, ProfileError
@@ -315,10 +316,14 @@ def generate(
     DurationError
         ``duration_s`` is longer than the profile; nothing is written.
     imusim.dataset.writer.DatasetExistsError
-        ``out`` exists and may not be replaced; nothing is written.
+        ``out`` exists and may not be replaced, or is inside an imusim dataset or batch;
+        nothing is written.
     """
     run = plan(profile, seed=seed, rate_hz=rate_hz, imu=imu or imu_grade, duration_s=duration_s)
     out = Path(out) if out is not None else default_output(run.profile)
+    nested = nesting_problem(out, "dataset")
+    if nested is not None:
+        raise DatasetExistsError(nested)
     check_output(out, force)
     chunks = run.chunks(chunk_epochs, workers)
     if progress is not None:

@@ -236,3 +236,14 @@ def _examples():
 def test_the_examples_of_the_api_docs_run(index, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(_examples()[index], f"docs/api.md example {index + 1}", "exec"), {})
+
+
+def test_the_api_never_writes_a_dataset_inside_a_dataset(tmp_path):
+    """imusim.generate refuses a nested output as the command line does, writing nothing."""
+    from imusim.dataset.writer import DatasetExistsError
+
+    outer = imusim.generate("static", tmp_path / "outer", duration_s=2.0)
+    before = sorted(p.name for p in outer.iterdir())
+    with pytest.raises(DatasetExistsError, match="inside .*imusim dataset"):
+        imusim.generate("static", outer / "inner", duration_s=2.0)
+    assert sorted(p.name for p in outer.iterdir()) == before

@@ -209,16 +209,11 @@ def generate(
 
 def _refuse_nested(target: Path) -> None:
     """A dataset is never written inside an imusim dataset or batch."""
-    from ..dataset.ownership import enclosing_imusim_folder
+    from ..dataset.ownership import nesting_problem
 
-    found = enclosing_imusim_folder(target)
-    if found is not None:
-        folder, kind = found
-        _fail(
-            f"{target} is inside {folder}, which is an imusim {kind}; a dataset written there "
-            f"would become foreign files of that {kind} (which its checks and --force then "
-            "refuse): choose an output path outside it."
-        )
+    problem = nesting_problem(target, "dataset")
+    if problem is not None:
+        _fail(problem)
 
 
 @main.command()

@@ -207,6 +207,20 @@ def enclosing_imusim_folder(out) -> tuple[Path, str] | None:
         folder = folder.parent
 
 
+def nesting_problem(out, what: str) -> str | None:
+    """Why ``what`` ("dataset" or "batch") may not be written at ``out``: the sentence when
+    ``out`` is inside an imusim dataset or batch, else None (:func:`enclosing_imusim_folder`)."""
+    found = enclosing_imusim_folder(out)
+    if found is None:
+        return None
+    folder, kind = found
+    return (
+        f"{out} is inside {folder}, which is an imusim {kind}; a {what} written there "
+        f"would become foreign files of that {kind} (which its checks and --force then "
+        "refuse): choose an output path outside it."
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # What imusim wrote in a folder of its own.
 

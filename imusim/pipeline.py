@@ -19,7 +19,8 @@ from . import __version__
 from .core import timebase
 from .core.contract import IMU, TRUTH, conventions
 from .dataset.writer import check_output, write_dataset
-from .motion.trajectory import Trajectory, build_trajectory
+from .motion.flown import Trajectory
+from .motion.trajectory import build_trajectory
 from .profile import shipped
 from .profile.model import Profile, ProfileError, load_profile, profile_from_dict, replace_block
 from .sensors import Run, Sensor, plugins

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from motion_checks import assert_within_core_bounds, round_trip_errors
 
-from imusim.motion.segments import Suspension
 from imusim.motion.trajectory import build_trajectory
+from imusim.motion.vehicles import Suspension
 from imusim.nav import quaternion as quat
 from imusim.profile.model import profile_from_dict
 

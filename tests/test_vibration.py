@@ -16,8 +16,8 @@ from scipy import signal
 from imusim.cli import main
 from imusim.core.streams import stream
 from imusim.motion.recorded.fit import RecordedTrajectory
-from imusim.motion.segments import Suspension
 from imusim.motion.trajectory import build_trajectory
+from imusim.motion.vehicles import Suspension
 from imusim.motion.vibration import Vibration, vibrate
 from imusim.nav import earth
 from imusim.nav import quaternion as quat

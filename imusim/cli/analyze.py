@@ -58,7 +58,7 @@ def analyze(
     The runs are reduced as they finish (running moments), so memory does not grow with --runs
     (at most 1,000,000)."""
     from ..analysis.montecarlo import MAX_ANALYSIS_EPOCHS, MAX_RUNS
-    from ..motion.segments import MAX_DURATION_S
+    from ..motion.vehicles import MAX_DURATION_S
 
     if not 2 <= runs <= MAX_RUNS:
         _fail_flag(

@@ -176,7 +176,7 @@ def _check_profile(mpath: Path, manifest: dict):
 
 
 def _max_rate() -> float:
-    from ..motion.segments import MAX_IMU_RATE_HZ
+    from ..motion.vehicles import MAX_IMU_RATE_HZ
 
     return MAX_IMU_RATE_HZ
 

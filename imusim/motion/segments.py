@@ -1,9 +1,12 @@
-"""The motion part of a profile: vehicles, the start state and the segments (``docs/profiles.md``).
+"""The segments of a profile: the pydantic model of each kind and its rules (``docs/profiles.md``).
 
 A segment is a mapping with one key, its kind (``hold``, ``straight``, ``accelerate``, ``turn``,
 ``climb``, ``rotate``, and for a static platform the classic strapdown test motions ``spin``,
 ``coning``, ``sculling``), holding its parameters.  Checks that need the running state of the
-motion (speed, altitude) belong to the trajectory builder.
+motion (speed, altitude) belong to the trajectory builder (:mod:`imusim.motion.builder`); the
+vehicles, the start state and the limits of a run are in :mod:`imusim.motion.vehicles`.  Angles
+are in degrees, times in seconds, rates in deg/s, speeds in m/s, accelerations in m/s^2, as the
+keys' names say.
 """
 
 from __future__ import annotations
@@ -12,56 +15,39 @@ import math
 from typing import Annotated, Any, ClassVar, Union
 
 from pydantic import (
-    AfterValidator,
     BeforeValidator,
     Discriminator,
     Field,
     PlainSerializer,
     PlainValidator,
     Tag,
-    field_validator,
     model_validator,
 )
 
 from ..core.messages import closest, describe, num, with_choices
-from ..core.schema import (
-    Model,
-    NonNegative,
-    NonZero,
-    Positive,
-    Real,
-    check_range,
-    exactly_one,
-    issues,
-)
+from ..core.schema import Model, NonZero, Positive, Real, exactly_one, issues
+from .vehicles import LAT_LIMIT_DEG, Altitude, Duration, Speed, bounded
 
 __all__ = [
     "DEFAULT_RAMP_S",
-    "MAX_DURATION_S",
-    "MAX_SPEED_MPS",
-    "MIN_DURATION_S",
+    "MAX_PATH_ANGLE_DEG",
     "SEGMENT_KINDS",
     "SEGMENT_TYPES",
-    "VEHICLES",
     "VEHICLE_SEGMENTS",
     "Accelerate",
     "Climb",
     "Coning",
-    "Duration",
     "Hold",
-    "Initial",
     "Rotate",
     "Sculling",
     "Segment",
     "Spin",
     "Straight",
-    "Suspension",
     "Turn",
     "Waypoint",
     "Waypoints",
 ]
 
-VEHICLES = ("car", "aircraft", "static")
 SEGMENT_KINDS = (
     "hold",
     "straight",
@@ -94,63 +80,13 @@ _AXES = {
     "-y": (0.0, -1.0, 0.0),
     "-z": (0.0, 0.0, -1.0),
 }
-LAT_LIMIT_DEG = 89.0
-ALT_RANGE_M = (-1000.0, 100000.0)
-MAX_IMU_RATE_HZ = 10000.0
+#: Steepest climb or descent [deg] of a car's road or an aircraft's flight path.
 MAX_PATH_ANGLE_DEG = 60.0
-#: Longest run [s]: 10 days, beyond any navigation test and still cheap to set up.  A segment
-#: or ramp longer than the whole run is refused where it is written.
-MAX_DURATION_S = 864_000.0
-#: Shortest segment or ramp [s].  Far below the IMU interval at the highest rate (100 us at
-#: 10 kHz) and far above the float64 step of t at the end of the longest run (864000 s *
-#: 2.2e-16 = 1.9e-10 s), so every segment advances the time; and a ramp this short still has
-#: finite smoothstep coefficients (they scale as 1 / ramp^5).
-MIN_DURATION_S = 1e-6
-#: Fastest speed along the path [m/s]: Mach 3, above any car or aircraft (the SR-71 cruised
-#: at 980 m/s).  Beyond it the path model of a car or an aircraft means nothing.
-MAX_SPEED_MPS = 1000.0
-#: Largest heading or roll [deg] given at the start: two turns either way.  Larger angles
-#: would lose the turns that follow to rounding (psi + change == psi near 1e300 deg).
-MAX_START_ANGLE_DEG = 720.0
 #: Largest angle of one turn or rotation [deg]: 100 full turns.
 MAX_SEGMENT_ANGLE_DEG = 36_000.0
 
 
-def _duration(value: float) -> float:
-    # Positive is checked first (the message "must be > 0" for 0 and negatives).
-    if value < MIN_DURATION_S:
-        raise ValueError(
-            f"must be at least {num(MIN_DURATION_S)} s (a shorter time does not advance the "
-            f"clock of a run in float64 arithmetic), got {num(value)}"
-        )
-    if value > MAX_DURATION_S:
-        raise ValueError(
-            f"must be at most {num(MAX_DURATION_S)} s (10 days, the longest run imusim flies), "
-            f"got {num(value)}"
-        )
-    return value
-
-
-def _bounded(limit: float, unit: str, why: str):
-    """An after-validator refusing ``|value| > limit`` with the reason ``why``."""
-
-    def check(value: float) -> float:
-        if abs(value) > limit:
-            raise ValueError(f"must be within +-{num(limit)} {unit} ({why}), got {num(value)}")
-        return value
-
-    return AfterValidator(check)
-
-
-#: A time span [s]: duration or ramp, within [MIN_DURATION_S, MAX_DURATION_S].
-Duration = Annotated[Positive, AfterValidator(_duration)]
-_Speed = Annotated[
-    NonNegative,
-    _bounded(MAX_SPEED_MPS, "m/s", "Mach 3, faster than any car or aircraft"),
-]
-_SegmentAngle = Annotated[NonZero, _bounded(MAX_SEGMENT_ANGLE_DEG, "deg", "100 full turns")]
-_StartAngle = Annotated[Real, _bounded(MAX_START_ANGLE_DEG, "deg", "two full turns either way")]
-_Altitude = Annotated[Real, Field(ge=ALT_RANGE_M[0], le=ALT_RANGE_M[1])]
+_SegmentAngle = Annotated[NonZero, bounded(MAX_SEGMENT_ANGLE_DEG, "deg", "100 full turns")]
 
 
 def _ramp_fits(model) -> tuple[tuple, str] | None:
@@ -169,42 +105,6 @@ def _ramp_fits(model) -> tuple[tuple, str] | None:
         f"{num(duration)} s: must be at most {num(duration / 2.0)} s (half the duration), "
         f"got {num(ramp)}",
     )
-
-
-# --------------------------------------------------------------------------------------------------
-# The start state
-
-
-class Initial(Model):
-    """Where and how the motion starts."""
-
-    lat_deg: Real = Field(description="geodetic latitude [deg], within [-89, 89]")
-    lon_deg: Real = Field(description="longitude [deg], within [-180, 180]")
-    alt_m: Real = Field(0.0, description="ellipsoidal height [m], within [-1000, 100000]")
-    heading_deg: _StartAngle = Field(0.0, description="heading [deg], clockwise from north")
-    speed_mps: _Speed = Field(0.0, description="speed along the path [m/s], at most 1000")
-    pitch_deg: Real = Field(0.0, description="initial pitch / flight-path angle [deg]")
-    roll_deg: _StartAngle = Field(0.0, description="initial roll [deg] (static only)")
-
-    @field_validator("lat_deg")
-    @classmethod
-    def _lat(cls, v: float) -> float:
-        if not -LAT_LIMIT_DEG <= v <= LAT_LIMIT_DEG:
-            raise ValueError(
-                f"latitude must be within [-89, 89] deg, got {num(v)} (the north-east-down "
-                "frame is not defined at the poles)"
-            )
-        return v
-
-    @field_validator("lon_deg")
-    @classmethod
-    def _lon(cls, v: float) -> float:
-        return check_range(v, -180.0, 180.0, "longitude", "deg")
-
-    @field_validator("alt_m")
-    @classmethod
-    def _alt(cls, v: float) -> float:
-        return check_range(v, *ALT_RANGE_M, "altitude", "m")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -245,7 +145,7 @@ class Accelerate(_Segment):
     """Change speed along the path to ``to_speed_mps``."""
 
     kind: ClassVar[str] = "accelerate"
-    to_speed_mps: _Speed
+    to_speed_mps: Speed
     accel_mps2: Positive | None = None
     duration_s: Duration | None = None
     ramp_s: Duration | None = None
@@ -283,7 +183,7 @@ class Climb(_Segment):
     """Change altitude, either to ``to_alt_m`` or for ``duration_s``; ends level."""
 
     kind: ClassVar[str] = "climb"
-    to_alt_m: _Altitude | None = None
+    to_alt_m: Altitude | None = None
     duration_s: Duration | None = None
     rate_mps: Real | None = None
     angle_deg: Real | None = None
@@ -397,14 +297,14 @@ class Rotate(_Segment):
 #: below a quarter of the IMU rate (a strapdown algorithm needs several samples per cycle).
 MAX_OSCILLATION_HZ = 1000.0
 _Frequency = Annotated[
-    Positive, _bounded(MAX_OSCILLATION_HZ, "Hz", "the oscillation must stay within the IMU band")
+    Positive, bounded(MAX_OSCILLATION_HZ, "Hz", "the oscillation must stay within the IMU band")
 ]
 #: Largest cone half-angle [deg] and sculling angular amplitude [deg]: the classic test motions
 #: are small-angle ones, and 60 deg keeps the cone well away from a tumble.
 MAX_OSCILLATION_ANGLE_DEG = 60.0
 _OscAngle = Annotated[
     Positive,
-    _bounded(MAX_OSCILLATION_ANGLE_DEG, "deg", "a classic test motion is a small-angle one"),
+    bounded(MAX_OSCILLATION_ANGLE_DEG, "deg", "a classic test motion is a small-angle one"),
 ]
 
 
@@ -427,7 +327,7 @@ class Spin(_Axis):
     """
 
     kind: ClassVar[str] = "spin"
-    rate_dps: Annotated[NonZero, _bounded(36_000.0, "deg/s", "100 turns per second")]
+    rate_dps: Annotated[NonZero, bounded(36_000.0, "deg/s", "100 turns per second")]
     duration_s: Duration
     ramp_s: Duration | None = None
 
@@ -474,7 +374,7 @@ class Sculling(_Axis):
     linear_axis: BodyAxis = "x"
     angle_amplitude_deg: _OscAngle
     accel_amplitude_mps2: Annotated[
-        Positive, _bounded(100.0, "m/s^2", "about 10 g, beyond a test table")
+        Positive, bounded(100.0, "m/s^2", "about 10 g, beyond a test table")
     ]
     frequency_hz: _Frequency
     duration_s: Duration
@@ -515,8 +415,8 @@ class Waypoint(Model):
     up_m: Real | None = None
     lat_deg: Real | None = None
     lon_deg: Real | None = None
-    alt_m: _Altitude | None = None
-    speed_mps: _Speed | None = None
+    alt_m: Altitude | None = None
+    speed_mps: Speed | None = None
     time_s: Duration | None = None
 
     @model_validator(mode="after")
@@ -567,23 +467,6 @@ class Waypoints(_Segment):
     accel_mps2: Annotated[Positive, Field(le=50.0)] = 1.5
     jerk_mps3: Annotated[Positive, Field(le=100.0)] = 1.0
     climb_angle_deg: Annotated[Positive, Field(lt=MAX_PATH_ANGLE_DEG)] = 3.0
-
-
-class Suspension(Model):
-    """A car's body roll and pitch on its suspension (off unless the profile has this block).
-
-    Roll follows -roll_deg_per_mps2 times the lateral acceleration s psi' (the body leans out of
-    the turn), pitch +pitch_deg_per_mps2 times the longitudinal acceleration s' (squat when
-    accelerating, dive when braking), each through a second-order response of natural frequency
-    ``frequency_hz`` and damping ratio ``damping`` (below 1), so that roll and pitch rates and
-    their derivatives stay continuous.  Defaults: 4 deg/g roll and 2 deg/g pitch gradients, a
-    1.5 Hz body mode damped at 0.7, typical of a passenger car.
-    """
-
-    roll_deg_per_mps2: Annotated[Real, Field(ge=0.0, le=5.0)] = 0.4
-    pitch_deg_per_mps2: Annotated[Real, Field(ge=0.0, le=5.0)] = 0.2
-    frequency_hz: Annotated[Positive, Field(le=20.0)] = 1.5
-    damping: Annotated[Positive, Field(lt=1.0)] = 0.7
 
 
 SEGMENT_TYPES: dict[str, type[_Segment]] = {

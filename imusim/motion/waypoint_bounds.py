@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..nav import earth
-from .segments import ALT_RANGE_M, MAX_DURATION_S, MAX_SPEED_MPS
+from .vehicles import ALT_RANGE_M, MAX_DURATION_S, MAX_SPEED_MPS
 
 __all__ = ["check_bounds", "leg_distance_bound"]
 
@@ -48,7 +48,7 @@ def check_bounds(b, seg, path, origin, goals):
 
     Parameters
     ----------
-    b : trajectory._Builder
+    b : imusim.motion.builder.Builder
         The builder where the segment starts (not changed).
     seg : segments.Waypoints
         The segment.

@@ -30,17 +30,16 @@ met.
 from __future__ import annotations
 
 import copy
-import functools
 import math
 from types import SimpleNamespace
 
 import numpy as np
-from numpy.polynomial import chebyshev as _cheb
 from numpy.polynomial import polynomial as _poly
 
 from ..nav import earth
 from .kinematics import POSITION_NODES, POSITION_SUB_PIECE_S
-from .segments import MAX_SPEED_MPS, MIN_DURATION_S
+from .position import collocation
+from .vehicles import MAX_SPEED_MPS, MIN_DURATION_S
 from .waypoint_bounds import check_bounds
 
 __all__ = ["fly_waypoints", "leg_horizontal"]
@@ -55,7 +54,7 @@ def leg_horizontal(piece):
 
     Parameters
     ----------
-    piece : trajectory._Piece
+    piece : imusim.motion.pieces.Piece
         Speed, heading and flight-path angle polynomials over ``piece.duration`` [s].
     """
     tau = 0.5 * piece.duration * (_GL_X + 1.0)
@@ -76,30 +75,18 @@ def _sim(builder):
     return sim
 
 
-@functools.cache
-def _collocation(n):
-    """Chebyshev-Lobatto points on [-1, 1] and the matrix that integrates nodal values from -1."""
-    x = -np.cos(np.pi * np.arange(n) / (n - 1))
-    V_inv = np.linalg.inv(_cheb.chebvander(x, n - 1))
-    eye = np.eye(n)
-    int_vals = np.stack(
-        [_cheb.chebval(x, _cheb.chebint(eye[k], lbnd=-1.0)) for k in range(n)], axis=1
-    )
-    return x, int_vals @ V_inv
-
-
 def _geodetic_end(pieces, start, height_only=False):
     """Ellipsoidal latitude, longitude [rad] and height [m] at the end of ``pieces``.
 
     The same integration as the truth's
-    (:meth:`imusim.motion.trajectory.Trajectory._build_position`):
+    (:class:`imusim.motion.position.ChebyshevPosition`):
     Chebyshev-Lobatto collocation on sub-pieces of at most ``POSITION_SUB_PIECE_S`` seconds
     within each piece, with a Picard iteration on the latitude for the radii, so that it lands
     where the truth does to rounding (~1e-9 m over a leg).
 
     Parameters
     ----------
-    pieces : list of trajectory._Piece
+    pieces : list of imusim.motion.pieces.Piece
         Path pieces (car or aircraft: speed, heading, flight-path angle).
     start : tuple of float
         Latitude, longitude [rad] and ellipsoidal height [m] where the first piece starts.
@@ -115,7 +102,7 @@ def _geodetic_end(pieces, start, height_only=False):
     lat0, lon0, h0 = start
     if not pieces:
         return lat0, lon0, h0
-    x, Q = _collocation(POSITION_NODES)
+    x, _, Q = collocation(POSITION_NODES)
     which, tau, L = [], [], []
     for k, p in enumerate(pieces):
         m = max(1, math.ceil(p.duration / POSITION_SUB_PIECE_S))
@@ -221,7 +208,7 @@ class _Leg:
         rate = self.seg.lat_accel_mps2 / b.s  # the lateral acceleration limit at this speed
         # A change of micro-radians at that rate would be refused as lasting less than a segment
         # can (MIN_DURATION_S); it is flown within the turn's ramps at a lower peak rate anyway
-        # (trajectory._ramp_and_hold), so the rate given is lowered to one where it lasts 10x.
+        # (pieces.ramp_and_hold), so the rate given is lowered to one where it lasts 10x.
         rate = min(rate, abs(change) / (10.0 * MIN_DURATION_S))
         spec = SimpleNamespace(
             angle_deg=math.degrees(change),
@@ -460,7 +447,7 @@ def fly_waypoints(b, seg, path, lat0, lon0):
 
     Parameters
     ----------
-    b : trajectory._Builder
+    b : imusim.motion.builder.Builder
         The builder, at the state where the segment starts.
     seg : segments.Waypoints
         The segment.

@@ -1,11 +1,11 @@
 """Profiles: the YAML file a user writes, validated into one pydantic model.
 
 A profile names a vehicle (``car``, ``aircraft`` or ``static``), an IMU rate, a start time, a
-start state and a list of segments (:mod:`imusim.motion.segments`), and optionally one block per
-sensor
-(``imu:``, ``gnss:``, ...).  The sensor blocks are not defined here: :class:`Profile` takes one
-optional field per registered sensor plug-in (:mod:`imusim.sensors`), whose module owns the
-block's schema and checks.  The format is documented in ``docs/profiles.md``.
+start state (:mod:`imusim.motion.vehicles`) and a list of segments
+(:mod:`imusim.motion.segments`), and optionally one block per sensor (``imu:``, ``gnss:``,
+...).  The sensor blocks are not defined here: :class:`Profile` takes one optional field per
+registered sensor plug-in (:mod:`imusim.sensors`), whose module owns the block's schema and
+checks.  The format is documented in ``docs/profiles.md``.
 
 Everything that can go wrong while reading a profile is reported as one :class:`ProfileError`
 whose text is a single paragraph ``"<source>: <key path>: <what is wrong and what is allowed>"``,
@@ -41,22 +41,19 @@ from ..core.userfiles import UserFileError, read_bounded
 from ..motion.recorded.fit import Recorded
 from ..motion.segments import (
     DEFAULT_RAMP_S,
-    MAX_IMU_RATE_HZ,
     MAX_PATH_ANGLE_DEG,
     SEGMENT_KINDS,
     SEGMENT_TYPES,
     VEHICLE_SEGMENTS,
-    VEHICLES,
     Accelerate,
     Climb,
     Hold,
-    Initial,
     Rotate,
     Segment,
     Straight,
-    Suspension,
     Turn,
 )
+from ..motion.vehicles import MAX_IMU_RATE_HZ, VEHICLES, Initial, Suspension
 from ..motion.vibration import Vibration
 from ..sensors import Run, plugins
 from ..sensors import broken as broken_plugin

@@ -19,7 +19,7 @@ from pydantic import Field
 from ...core.messages import ProfileError
 from ...core.schema import Model, Real
 from ...nav import quaternion as quat
-from ..segments import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S
+from ..vehicles import ALT_RANGE_M, LAT_LIMIT_DEG, MAX_DURATION_S
 
 __all__ = ["Located", "RecordedFileError", "validate"]
 

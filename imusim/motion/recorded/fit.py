@@ -282,7 +282,7 @@ def _fit(t, y, sigma):
 class RecordedTrajectory:
     """A trajectory whose truth is the smoothing spline of recorded samples.
 
-    It has the interface of :class:`imusim.motion.trajectory.Trajectory` (``motion``, ``position``,
+    It has the interface of :class:`imusim.motion.flown.Trajectory` (``motion``, ``position``,
     ``velocity``, ``breakpoints``, ``duration``, ``epoch_times``, ``n_epochs``, ``truncated``),
     and ``fit_report``, the residuals of the fit (a dict for the manifest).
     """

@@ -20,7 +20,8 @@ from .core import timebase
 from .core.contract import IMU, TRUTH, conventions
 from .dataset.ownership import nesting_problem
 from .dataset.writer import DatasetExistsError, check_output, write_dataset
-from .motion.trajectory import Trajectory, build_trajectory
+from .motion.flown import Trajectory
+from .motion.trajectory import build_trajectory
 from .profile import shipped
 from .profile.model import Profile, ProfileError
 from .profile.read import load_profile, profile_from_dict, replace_block

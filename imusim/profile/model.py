@@ -1,12 +1,12 @@
 """The profile model: the validated form of the YAML file a user writes.
 
 A profile names a vehicle (``car``, ``aircraft`` or ``static``), an IMU rate, a start time, a
-start state and a list of segments (:mod:`imusim.motion.segments`), and optionally one block per
-sensor (``imu:``, ``gnss:``, ...).  The sensor blocks are not defined here: :class:`Profile`
-takes one optional field per registered sensor plug-in (:mod:`imusim.sensors`), whose module
-owns the block's schema and checks.  The format is documented in ``docs/profiles.md``; reading
-a profile from YAML text or a file, and wording what is wrong with it, is
-:mod:`imusim.profile.read`.
+start state (:mod:`imusim.motion.vehicles`) and a list of segments
+(:mod:`imusim.motion.segments`), and optionally one block per sensor (``imu:``, ``gnss:``,
+...).  The sensor blocks are not defined here: :class:`Profile` takes one optional field per
+registered sensor plug-in (:mod:`imusim.sensors`), whose module owns the block's schema and
+checks.  The format is documented in ``docs/profiles.md``; reading a profile from YAML text or a
+file, and wording what is wrong with it, is :mod:`imusim.profile.read`.
 
 The rules here raise :func:`imusim.core.schema.issues` (a key path relative to the model and a
 message), which :mod:`imusim.profile.read` turns into one :class:`ProfileError` whose text is a
@@ -30,22 +30,19 @@ from ..core.schema import Model, Positive, Real, issues
 from ..motion.recorded.fit import Recorded
 from ..motion.segments import (
     DEFAULT_RAMP_S,
-    MAX_IMU_RATE_HZ,
     MAX_PATH_ANGLE_DEG,
     SEGMENT_KINDS,
     SEGMENT_TYPES,
     VEHICLE_SEGMENTS,
-    VEHICLES,
     Accelerate,
     Climb,
     Hold,
-    Initial,
     Rotate,
     Segment,
     Straight,
-    Suspension,
     Turn,
 )
+from ..motion.vehicles import MAX_IMU_RATE_HZ, VEHICLES, Initial, Suspension
 from ..motion.vibration import Vibration
 from ..sensors import Run, plugins
 

@@ -26,7 +26,7 @@ from pydantic import BaseModel, ValidationError
 from ..core.messages import ProfileError, describe, format_path, num, with_choices
 from ..core.schema import ERROR_TYPE
 from ..core.userfiles import UserFileError, read_bounded
-from ..motion.segments import Initial
+from ..motion.vehicles import Initial
 from ..sensors import broken as broken_plugin
 from .model import Profile
 from .shipped import path as shipped_path

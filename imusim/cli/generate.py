@@ -250,11 +250,13 @@ def profiles(as_json):
     if as_json:
         click.echo(_json(rows))
         return
+    # The name column as wide as the longest name, so that every row lines up.
+    width = max([12, *(len(r["name"]) for r in rows)])
     for r in rows:
         minutes = r["duration_s"] / 60.0
         sensors = ", ".join(r["sensors"]) or "none"
         click.echo(
-            f"{r['name']:<12} {r['vehicle']:<8} {minutes:6.1f} min  IMU {r['imu']:<10} "
-            f"aiding: {sensors}\n             {r['description']}"
+            f"{r['name']:<{width}} {r['vehicle']:<8} {minutes:6.1f} min  IMU {r['imu']:<10} "
+            f"aiding: {sensors}\n{'':<{width + 1}}{r['description']}"
         )
     click.echo("(give one by name: imusim generate --profile car)")

@@ -519,7 +519,7 @@ def test_profile_from_dict_errors_name_the_source():
 
 
 def test_docs_example_is_valid():
-    docs = (TRAJECTORIES.parents[1] / "docs" / "profiles.md").read_text()
+    docs = (TRAJECTORIES.parent / "docs" / "profiles.md").read_text()
     example = docs.split("```yaml\n", 1)[1].split("```", 1)[0]
     p = profile_from_dict(yaml.safe_load(example), source="docs/profiles.md")
     assert [s.kind for s in p.segments][:4] == ["hold", "accelerate", "straight", "turn"]

@@ -36,8 +36,10 @@ KEEP_SEGMENTS = 8
 SOURCE = "fuzz.yaml"
 
 
-def _shortened(path: Path) -> dict:
+def _shortened(path: Path) -> dict | None:
     data = yaml.safe_load(path.read_text())
+    if "segments" not in data:
+        return None  # a recorded trajectory: its files are fuzzed in test_recorded_hostile.py
     data["segments"] = data["segments"][:KEEP_SEGMENTS]
     for block in data.values():
         if isinstance(block, dict) and "outages" in block:
@@ -45,7 +47,9 @@ def _shortened(path: Path) -> dict:
     return data
 
 
-SHIPPED = {p.stem: _shortened(p) for p in sorted(TRAJECTORIES.glob("*.yaml"))}
+SHIPPED = {
+    p.stem: base for p in sorted(TRAJECTORIES.glob("*.yaml")) if (base := _shortened(p)) is not None
+}
 
 NUMBERS = [0, 0.0, -1, -1e-300, 1e-300, 1e-17, 1e300, -1e300, math.nan, math.inf, -math.inf,
            2**70, 0.5, 1e6, 89.9, -90.0, 360.0]  # fmt: skip

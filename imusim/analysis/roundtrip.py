@@ -403,11 +403,7 @@ def predict_drift_covariance(
     step is discretized exactly (Van Loan).
     """
     times = np.asarray(times, dtype=float)
-    t_end = float(times.max()) if times.size else 0.0
-    n_steps = int(np.ceil(t_end / step_s - 1e-9))
-    grid = np.linspace(0.0, n_steps * step_s, n_steps + 1)
-    grid = np.union1d(grid[grid <= t_end], times)  # the report times on the grid
-    mids = 0.5 * (grid[:-1] + grid[1:])
+    grid, mids = es.step_grid(times, step_s)
     rows = es.truth_rows(truth, mids) if mids.size else {}
     H_f = _times_matrix(_step_means(truth, grid, "f"))
     H_w = _times_matrix(_step_means(truth, grid, "w"))

@@ -295,6 +295,21 @@ def truth_rows(source, t):
 _DISCRETIZE_BLOCK = 1024
 
 
+def step_grid(times, step_s):
+    """The steps of a covariance prediction: ``(grid, mids)`` [s].
+
+    A uniform grid of ``step_s`` from 0 up to the last report time, split at every report time
+    (which fall on the grid or between its points), and the middle of each step, where F and G
+    are taken.
+    """
+    times = np.asarray(times, dtype=float)
+    t_end = float(times.max()) if times.size else 0.0
+    n_steps = int(np.ceil(t_end / step_s - 1e-9))
+    grid = np.linspace(0.0, n_steps * step_s, n_steps + 1)
+    grid = np.union1d(grid[grid <= t_end], times)
+    return grid, 0.5 * (grid[:-1] + grid[1:])
+
+
 def predict_covariance(
     source,
     P0,
@@ -338,12 +353,7 @@ def predict_covariance(
     """
     times = np.asarray(times, dtype=float)
     n = 21 if constant_biases else 15
-    t_end = float(times.max()) if times.size else 0.0
-    n_steps = int(np.ceil(t_end / step_s - 1e-9))
-    grid = np.linspace(0.0, n_steps * step_s, n_steps + 1)
-    # Report times fall on the grid or between: split the grid there.
-    grid = np.union1d(grid[grid <= t_end], times)
-    mids = 0.5 * (grid[:-1] + grid[1:])
+    grid, mids = step_grid(times, step_s)
     rows = truth_rows(source, mids) if mids.size else {}
     P = np.array(P0, dtype=float)
     out = np.empty((len(times), n, n))

@@ -6,9 +6,11 @@ import pickle
 from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
+from imusim.motion.trajectory import build_trajectory
 from imusim.profile import Profile, ProfileError, load_profile, profile_from_dict
 from imusim.profile.model import (
     DEFAULT_RAMP_S,
@@ -122,6 +124,16 @@ def test_shipped_profile_loads_and_is_feasible(path):
     assert profile.source == str(path)
     assert profile.imu_rate_hz == 100
     assert profile.description
+    assert profile_from_dict(profile.resolved()).resolved() == profile.resolved()
+    if not _walkable(profile):
+        # A waypoint route or a recorded trajectory: the builder is the independent check
+        # there (tests/test_waypoints.py, tests/test_recorded.py); here, that it builds and
+        # flies inside the vehicle's limits.
+        traj = build_trajectory(profile)
+        m = traj.motion(traj.epoch_times(10.0))
+        speed = np.linalg.norm(m.v_ned, axis=-1)
+        assert traj.duration > 10 and np.all(np.isfinite(speed)) and speed.max() <= 40
+        return
     info = plan(profile)
     if profile.vehicle == "car":
         assert max(info["turn_rates"]) <= 20
@@ -131,8 +143,14 @@ def test_shipped_profile_loads_and_is_feasible(path):
     assert profile_from_dict(profile.resolved()).resolved() == profile.resolved()
 
 
+def _walkable(profile) -> bool:
+    """Whether :func:`plan` can walk the profile: segments of the six classic kinds only."""
+    kinds = (Hold, Straight, Accelerate, Turn, Climb, Rotate)
+    return bool(profile.segments) and all(isinstance(s, kinds) for s in profile.segments)
+
+
 def test_shipped_durations():
-    got = {p.stem: plan(load_profile(p))["duration_s"] for p in SHIPPED}
+    got = {p.stem: plan(prof)["duration_s"] for p in SHIPPED if _walkable(prof := load_profile(p))}
     assert got["drive_1h"] == 3600  # exactly, by the builder's formulas
     assert got["static"] == 3600
     assert 600 <= got["car"] <= 1200

@@ -323,9 +323,9 @@ def _shared_truth(job: _BatchJob, run) -> list | None:
     """The truth windows of the batch's runs, computed by the first run of this process."""
     global _truth
     from .nav.inverse import COLUMNS, truth_window
-    from .pipeline import window_bounds
+    from .pipeline import imu_true_rate, window_bounds
 
-    rate = run.profile.imu_rate_hz
+    rate = imu_true_rate(run.profile)  # a clocked IMU samples at its true rate
     if job.window_workers != 1:
         return None  # a batch of one run spreads its windows over the cores instead
     if run.traj.n_epochs(rate) * len(COLUMNS) * 8 > TRUTH_CACHE_BYTES:

@@ -24,6 +24,7 @@ from .profile import shipped
 from .profile.model import Profile, ProfileError
 from .profile.read import load_profile, profile_from_dict, replace_block
 from .sensors import Run, Sensor, plugins
+from .sensors.clock import INCREMENT_COLUMNS, Clock, clocked_table
 from .windows import truth_windows, window_workers
 
 #: How far [s] past a profile's end a requested duration may be and still be its end (the sum
@@ -76,12 +77,31 @@ def run_of(profile: Profile, traj: Trajectory, rate_hz: float) -> Run:
 
 
 def dataset_tables(profile: Profile) -> dict:
-    """The description of every table a run of ``profile`` writes, in file order."""
-    tables = {TRUTH.name: TRUTH, IMU.name: IMU}
+    """The description of every table a run of ``profile`` writes, in file order (a table of
+    a sensor with a ``clock:`` block has ``t_true`` after ``t``)."""
+    tables = {
+        TRUTH.name: TRUTH,
+        IMU.name: IMU if imu_clock(profile) is None else clocked_table(IMU),
+    }
     for plugin, config in profile.sensors():
+        if plugin.key == "imu":
+            continue
         if config is not None or plugin.always:
-            tables.update((t.name, t) for t in plugin.tables)
+            clocked = getattr(config, "clock", None) is not None
+            tables.update((t.name, clocked_table(t) if clocked else t) for t in plugin.tables)
     return tables
+
+
+def imu_clock(profile: Profile):
+    """The ``imu.clock`` block of a profile, or None."""
+    return getattr(profile.imu, "clock", None) if profile.imu is not None else None
+
+
+def imu_true_rate(profile: Profile) -> float:
+    """The IMU's sample rate in true time [Hz]: the nominal rate, corrected by its clock."""
+    clock = imu_clock(profile)
+    rate = float(profile.imu_rate_hz)
+    return rate if clock is None else rate * clock.scale
 
 
 def dataset_conventions() -> dict:
@@ -102,6 +122,7 @@ def dataset_chunks(
     sensors=(),
     workers: int | None = 1,
     truth=None,
+    clock: Clock | None = None,
 ):
     """Yield ``{"truth": columns, "imu": columns, ...}`` for consecutive windows of epochs.
 
@@ -111,7 +132,9 @@ def dataset_chunks(
     state from window to window (Gauss-Markov biases, quantizer remainders), are applied in
     order in the caller's thread, so the data do not depend on ``workers``.  ``truth`` (the
     :func:`imusim.nav.inverse.truth_window` of every window of :func:`window_bounds`, read-only)
-    is used instead of computing them: the runs of a batch share one truth.
+    is used instead of computing them: the runs of a batch share one truth.  ``clock`` (the
+    IMU's, :mod:`imusim.sensors.clock`) stamps the IMU rows last, drops and repeats them, and
+    the truth's rows with them; ``rate_hz`` is then the IMU's rate in true time.
     """
     bounds = window_bounds(traj, rate_hz, chunk_epochs)
     if truth is None:
@@ -127,6 +150,8 @@ def dataset_chunks(
         tables = {"truth": cols, "imu": {c: cols[c] for c in IMU.columns}}
         for sensor in sensors:
             sensor.apply(traj, rate_hz, k0, k1, tables)
+        if clock is not None:
+            clock.apply(tables, ("imu", "truth"))
         yield tables
 
 
@@ -216,10 +241,17 @@ class Plan:
     manifest: dict
     tables: dict
     conventions: dict
+    clock: Clock | None = None
 
     def chunks(self, chunk_epochs: int = CHUNK_EPOCHS, workers: int | None = 1, truth=None):
         return dataset_chunks(
-            self.traj, self.profile.imu_rate_hz, chunk_epochs, self.sensors, workers, truth
+            self.traj,
+            imu_true_rate(self.profile),
+            chunk_epochs,
+            self.sensors,
+            workers,
+            truth,
+            self.clock,
         )
 
 
@@ -246,10 +278,25 @@ def plan(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None) -> Plan:
         if duration_s > traj.duration + DURATION_TOLERANCE_S:
             raise DurationError(source, traj.duration, duration_s)  # never clipped silently
         traj = traj.truncated(duration_s)
-    sensors = build_sensors(profile, seed, run_of(profile, traj, rate))
+    # A clocked IMU samples at its true rate: the truth, the injector and the aiding sensors'
+    # windows are all in true time.
+    true_rate = imu_true_rate(profile)
+    sensors = build_sensors(profile, seed, run_of(profile, traj, true_rate))
     manifest = manifest_for(profile, traj, seed, source)
     manifest["sensors"] = {type(s).__name__: s.manifest_entry() for s in sensors}
-    return Plan(profile, traj, sensors, manifest, dataset_tables(profile), dataset_conventions())
+    config = imu_clock(profile)
+    clock = None
+    if config is not None:
+        clock = Clock(config, seed, "imu", INCREMENT_COLUMNS)
+        manifest["epochs"] = traj.n_epochs(true_rate)
+        manifest["duration_s"] = (traj.n_epochs(true_rate) - 1) / true_rate
+        manifest["clocks"] = {"imu": clock.manifest_entry(rate)}
+    for sensor in sensors:
+        if getattr(sensor, "clock", None) is not None:
+            entry = sensor.clock.manifest_entry(sensor.rate_hz)
+            manifest.setdefault("clocks", {})[sensor.name] = entry
+    tables = dataset_tables(profile)
+    return Plan(profile, traj, sensors, manifest, tables, dataset_conventions(), clock)
 
 
 def generate(

@@ -131,7 +131,8 @@ def test_the_core_never_names_a_sensor_module():
     for name, deps in import_graph().items():
         if name in core:
             named = sorted(d for d in deps if d.startswith("imusim.sensors."))
-            # base (the Plugin protocol) and noise (the error parameters in SI, read from a
-            # manifest) are the sensor layer's shared modules, not a sensor.
-            shared = {"imusim.sensors.base", "imusim.sensors.noise"}
+            # base (the Plugin protocol), noise (the error parameters in SI, read from a
+            # manifest) and clock (the clock every sensor block may have) are the sensor
+            # layer's shared modules, not a sensor.
+            shared = {"imusim.sensors.base", "imusim.sensors.noise", "imusim.sensors.clock"}
             assert named == [] or set(named) <= shared, f"{name}: {named}"

@@ -155,6 +155,8 @@ class RoundTrip:
     ``worst`` maps ``horizontal_m``, ``vertical_m``, ``velocity_mps``, ``attitude_rad`` to
     ``(worst error, at t)``; ``states`` holds the 9 navigation error states (computed minus
     true: d_lat, d_lon [rad], d_h [m], dv_ned [m/s], eps_ned [rad]) at ``times``.
+    ``longest_step_s`` is the longest interval flown (a clocked IMU's dropped samples make
+    intervals longer than the period).
     """
 
     worst: dict
@@ -163,6 +165,30 @@ class RoundTrip:
     times: np.ndarray = field(default_factory=lambda: np.empty(0))
     states: np.ndarray = field(default_factory=lambda: np.empty((0, 9)))
     truth_at_times: dict = field(default_factory=dict)
+    longest_step_s: float = 0.0
+
+
+def true_instants(chunks):
+    """The row groups of a table as flown: at the true instants, each sample once.
+
+    A table of a sensor with a clock (:mod:`imusim.sensors.clock`) has ``t_true`` beside its
+    stamp ``t``: the flight takes ``t = t_true``.  A duplicate repeats the previous row (same
+    true instant) and is left out; a dropped sample needs nothing, the next row's increments
+    covering the whole interval since the previous delivered one.  Tables without a clock pass
+    unchanged.
+    """
+    last = -np.inf
+    for chunk in chunks:
+        if "t_true" in chunk:
+            chunk = {k: v for k, v in chunk.items() if k != "t_true"} | {"t": chunk["t_true"]}
+        t = np.asarray(chunk["t"])
+        if t.size:
+            fresh = np.diff(t, prepend=last) > 0
+            last = float(t[-1])
+            if not fresh.all():
+                chunk = {k: np.asarray(v)[fresh] for k, v in chunk.items()}
+        if len(chunk["t"]):
+            yield chunk
 
 
 def fly(
@@ -175,10 +201,10 @@ def fly(
     """
     from .montecarlo import navigation_error_states
 
-    truths = iter_row_groups(dataset, "truth")
+    truths = true_instants(iter_row_groups(dataset, "truth"))
     first_truth = next(truths)
     first = {k: v[0] for k, v in first_truth.items()}
-    chunks = (
+    chunks = true_instants(
         iter_row_groups(dataset, "imu")
         if table == "imu"
         else iter_row_groups(dataset, "truth", columns=IMU_COLUMNS)
@@ -187,6 +213,7 @@ def fly(
     want = np.asarray(sorted(times), dtype=float)
     worst, states, at_times, epochs = {}, [], [], 0
     t_first = t_last = float(first_truth["t"][0])
+    t_prev, longest = -np.inf, 0.0
     truth_chunk = first_truth
     for nav in navs:
         if truth_chunk is None:
@@ -197,7 +224,14 @@ def fly(
             i = int(np.argmax(e))
             if k not in worst or e[i] > worst[k][0]:
                 worst[k] = (float(e[i]), float(nav.t[i]))
-        idx = np.flatnonzero(np.isin(nav.t, want))
+        # The first sample at or after each wanted time (the time itself on a uniform grid;
+        # a clocked IMU's true instants fall off the wanted times).
+        ahead = want[(want > t_prev) & (want <= nav.t[-1])]
+        idx = np.unique(np.searchsorted(nav.t, ahead, side="left"))
+        if len(nav.t):
+            steps = np.diff(nav.t, prepend=nav.t[0] if t_prev == -np.inf else t_prev)
+            longest = max(longest, float(steps.max()))
+        t_prev = float(nav.t[-1])
         if idx.size:
             states.append(navigation_error_states(nav, truth_chunk, idx))
             at_times.append({k: np.asarray(v)[idx] for k, v in truth_chunk.items()})
@@ -216,6 +250,7 @@ def fly(
         times=truth_at.get("t", np.empty(0)),
         states=np.concatenate(states) if states else np.empty((0, 9)),
         truth_at_times=truth_at,
+        longest_step_s=longest,
     )
 
 

@@ -60,7 +60,9 @@ def verify(dataset, as_json, method):
     bar = progress(flights * rows, "verify", unit=" epochs", quiet=as_json)
     try:
         ideal = fly(dataset, "truth", method=method, gravity_constant=g_const, progress=bar)
-        if ideal.epochs != rows:
+        # A clocked IMU's duplicates are flown once (imusim.analysis.roundtrip.true_instants).
+        clocked = "imu" in (manifest.get("clocks") or {})
+        if ideal.epochs != rows and not (clocked and ideal.epochs < rows):
             raise ValueError(f"read {ideal.epochs} of {rows} rows")
         drift = None
         plan = plan_drift(manifest, sparse_truth(dataset)) if has_imu else None
@@ -85,6 +87,9 @@ def verify(dataset, as_json, method):
     report["epochs"] = ideal.epochs
     report["method"] = method
     rate_hz = (ideal.epochs - 1) / ideal.duration_s if ideal.duration_s > 0 else math.nan
+    if clocked and ideal.longest_step_s > 0:
+        # A clocked IMU's dropped samples leave longer intervals: the bound of the coarsest.
+        rate_hz = min(rate_hz, 1.0 / ideal.longest_step_s)
     bounds = round_trip_bounds(ideal.duration_s, rate_hz, method)
     within = round_trip_verdict({k: v[0] for k, v in ideal.worst.items()}, bounds)
     round_trip_ok = all(within.values())

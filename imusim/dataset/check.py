@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..core.contract import CONVENTIONS, Table
+from ..sensors.clock import clocked_table
 from .arrays import _to_numpy, column_units
 from .table_writer import _sha256
 
@@ -157,14 +158,16 @@ def _check_columns(fpath: Path, schema: pa.Schema, table: Table) -> str | None:
     return None
 
 
-def _check_values(f: pq.ParquetFile, table: Table, t_digest) -> str | None:
+def _check_values(f: pq.ParquetFile, table: Table, t_digest, repeats=False) -> str | None:
     """Stream the file by row group: finite values where required, t strictly increasing.
 
     NaN (a null) is allowed only in the contract's nullable columns; infinity nowhere; a bool
-    column has no nulls.  ``t_digest`` is fed the bytes of ``t`` (row for row comparison of
-    truth and imu without holding either).
+    column has no nulls.  ``t_digest`` is fed the bytes of the true time (``t_true`` when the
+    table has it, else ``t``: row for row comparison of truth and imu without holding either).
+    With ``repeats`` (a clock that duplicates samples) t may repeat.
     """
     row, last_t = 0, -math.inf
+    true_name = "t_true" if "t_true" in table.columns else "t"
     for i in range(f.num_row_groups):
         group = f.read_row_group(i)
         for name, col in table.columns.items():
@@ -184,21 +187,25 @@ def _check_values(f: pq.ParquetFile, table: Table, t_digest) -> str | None:
                 )
             if name == "t" and len(values):
                 steps = np.diff(values, prepend=last_t)
-                if not (steps > 0).all():
-                    k = int(np.flatnonzero(~(steps > 0))[0])
+                ok = steps >= 0 if repeats else steps > 0
+                if not ok.all():
+                    k = int(np.flatnonzero(~ok)[0])
                     before = values[k - 1] if k else last_t
                     return (
-                        f"t is not strictly increasing at row {row + k} (t = "
-                        f"{float(values[k])!r} s after {float(before)!r} s)"
+                        f"t is not {'increasing' if repeats else 'strictly increasing'} at row "
+                        f"{row + k} (t = {float(values[k])!r} s after {float(before)!r} s)"
                     )
                 last_t = float(values[-1])
+            if name == true_name and len(values):
                 if t_digest is not None:
                     t_digest.update(values.tobytes())
         row += group.num_rows
     return None
 
 
-def _check_file(path: Path, fname: str, entry: Mapping[str, Any], table: Table, t_digest):
+def _check_file(
+    path: Path, fname: str, entry: Mapping[str, Any], table: Table, t_digest, repeats=False
+):
     """Raise DatasetError naming ``path/fname`` when it differs from its manifest entry."""
     fpath = path / fname
     if not fpath.is_file():
@@ -224,9 +231,12 @@ def _check_file(path: Path, fname: str, entry: Mapping[str, Any], table: Table, 
             problem = None
             if rows != entry["rows"]:
                 problem = f"has {rows} rows but the manifest says {entry['rows']}"
-            table = table.as_written(f.schema_arrow.names)  # written before a column was added
+            names = f.schema_arrow.names
+            if "t_true" in names:  # a sensor with a clock: t is its stamp, t_true the instant
+                table = clocked_table(table)
+            table = table.as_written(names)  # written before a column was added
             problem = problem or _check_columns(fpath, f.schema_arrow, table)
-            problem = problem or _check_values(f, table, t_digest)
+            problem = problem or _check_values(f, table, t_digest, repeats)
     except (pa.ArrowException, OSError, ValueError) as exc:
         text = " ".join(str(exc).split())[:200]
         problem = f"cannot be read as a Parquet table (truncated, or not Parquet: {text})"
@@ -294,7 +304,11 @@ def check_dataset(path: str | os.PathLike, require: Iterable[str] = ()) -> dict:
                 f"{', '.join(known)})",
             )
         digest = hashlib.sha256() if name in ("truth", "imu") else None
-        _check_file(path, fname, entry, table, digest)
+        # A sensor with a clock repeats rows (duplicates); the truth repeats the IMU's.
+        clocks = manifest.get("clocks") if isinstance(manifest.get("clocks"), dict) else {}
+        clock = clocks.get("imu" if name == "truth" else name)
+        repeats = isinstance(clock, dict) and bool(clock.get("duplicate_probability"))
+        _check_file(path, fname, entry, table, digest, repeats)
         if digest is not None:
             t_digests[name] = digest.digest()
     if len(t_digests) == 2:

@@ -305,8 +305,11 @@ def _check_tables(path, mpath, manifest, configs, rate, duration) -> None:
     from ..core.messages import num
 
     files = manifest["files"]
+    # A sensor with a clock (manifest "clocks", imusim.sensors.clock) samples off the nominal
+    # grid and drops and repeats samples: its t is the device's stamp, not k / rate.
+    clocks = manifest.get("clocks") if isinstance(manifest.get("clocks"), dict) else {}
     for name in ("imu", "truth"):
-        if f"{name}.parquet" not in files:
+        if f"{name}.parquet" not in files or "imu" in clocks:
             continue
         first, last, n = _t_ends(path / f"{name}.parquet")
         for t in (first, last):
@@ -346,7 +349,7 @@ def _check_tables(path, mpath, manifest, configs, rate, duration) -> None:
         if not isinstance(sensor_rate, (int, float)):
             continue
         for table in plugin.tables:
-            if f"{table.name}.parquet" not in files:
+            if f"{table.name}.parquet" not in files or key in clocks:
                 continue
             first, _, _ = _t_ends(path / f"{table.name}.parquet")
             step = _steps_match(first, float(sensor_rate), True)

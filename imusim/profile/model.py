@@ -48,6 +48,7 @@ from ..motion.segments import (
 )
 from ..motion.vibration import Vibration
 from ..sensors import Run, plugins
+from ..sensors.clock import clock_problems
 
 __all__ = [
     "DEFAULT_RAMP_S",
@@ -279,6 +280,10 @@ class _Motion(Model):
         for plugin, config in self.sensors():
             if config is not None and plugin.problems is not None:
                 out += [((plugin.key, *loc), msg) for loc, msg in plugin.problems(config, run)]
+            clock = getattr(config, "clock", None)
+            if clock is not None:  # the stamps must not run backwards at the sensor's rate
+                rate = getattr(config, "rate_hz", None) or float(imu_rate_hz)
+                out += [((plugin.key, *loc), msg) for loc, msg in clock_problems(clock, rate)]
         return out
 
     def check_run(self, imu_rate_hz: float, duration_s: float) -> None:

@@ -12,16 +12,17 @@ import numpy as np
 from pydantic import Field
 
 from ..core.contract import Column, Table
-from ..core.schema import Model, NonNegative, Positive, Real
+from ..core.schema import NonNegative, Positive, Real
 from ..core.streams import stream
 from .base import Plugin
+from .clock import Clocked
 from .epochs import MAX_RATE_HZ, AidingSensor
 from .gauss_markov import GaussMarkov
 
 __all__ = ["BaroConfig", "Barometer"]
 
 
-class BaroConfig(Model):
+class BaroConfig(Clocked):
     """A barometric altimeter: height with white noise and a drifting bias (docs/aiding.md)."""
 
     rate_hz: Annotated[Real, Field(gt=0, le=MAX_RATE_HZ)] = 10.0
@@ -38,6 +39,7 @@ class Barometer(AidingSensor):
 
     def __init__(self, config, seed: int):
         super().__init__(config.rate_hz)
+        self.use_clock(config.clock, seed)
         self.config = config
         self.sigma = float(config.sigma_m)
         self.white = stream(seed, "baro", "white")

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ..core.messages import num
+from .clock import Clock
 
 __all__ = ["MAX_RATE_HZ", "AidingSensor", "EpochGrid", "rate_problems"]
 
@@ -89,10 +90,19 @@ class AidingSensor:
         self.offset_s = float(offset_s)
         self.grid: EpochGrid | None = None
         self._next = 0  # index of the next epoch to produce
+        #: The sensor's own clock (:mod:`imusim.sensors.clock`), set by :meth:`use_clock`.
+        self.clock = None
+
+    def use_clock(self, config, seed: int) -> None:
+        """Sample and stamp by the clock of ``config`` (a ``clock:`` block, or None: ideal)."""
+        if config is not None:
+            self.clock = Clock(config, seed, self.name)
 
     def apply(self, traj, rate_hz, k0, k1, tables):
         if self.grid is None:
-            self.grid = EpochGrid(self.rate_hz, self.offset_s, rate_hz, traj.n_epochs(rate_hz))
+            # A clocked sensor ticks at its true rate: its epochs are true instants.
+            rate = self.rate_hz if self.clock is None else self.clock.true_rate(self.rate_hz)
+            self.grid = EpochGrid(rate, self.offset_s, rate_hz, traj.n_epochs(rate_hz))
         lo, hi = self.grid.window(k0, k1)
         if lo != self._next:
             raise RuntimeError(
@@ -103,6 +113,8 @@ class AidingSensor:
             return
         tables[self.name] = self.measure(traj, lo, hi)
         self._next = hi
+        if self.clock is not None:
+            self.clock.apply(tables, (self.name,))
 
     def measure(self, traj, lo: int, hi: int) -> dict:
         """The table's columns for epochs lo <= j < hi."""

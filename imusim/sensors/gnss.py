@@ -59,6 +59,7 @@ from ..core.schema import (
 from ..core.streams import stream
 from ..nav import earth
 from .base import Plugin, Run
+from .clock import Clocked
 from .epochs import AidingSensor, rate_problems
 from .gauss_markov import GaussMarkov
 from .lever import point_state as antenna_state
@@ -148,7 +149,7 @@ class Outage(Model):
         return self
 
 
-class GnssConfig(Model):
+class GnssConfig(Clocked):
     """A GNSS receiver: rate, epochs, lever arm, errors, outages (docs/aiding.md)."""
 
     preset: Literal["standalone", "sbas", "rtk"] = "standalone"
@@ -216,6 +217,7 @@ class GnssReceiver(AidingSensor):
 
     def __init__(self, config, seed: int):
         super().__init__(config.rate_hz, config.latency_s if config.align == "latency" else 0.0)
+        self.use_clock(config.clock, seed)
         self.config = config
         c = config
         dt = 1.0 / c.rate_hz

@@ -39,10 +39,11 @@ from pydantic import BeforeValidator, Field, model_validator
 from ..core import timebase
 from ..core.contract import Column, Table
 from ..core.messages import describe, num
-from ..core.schema import Model, Positive, Real, Vector3, issues, preset_values
+from ..core.schema import Positive, Real, Vector3, issues, preset_values
 from ..core.streams import stream
 from ..nav import quaternion as quat
 from .base import Plugin, Run
+from .clock import Clocked
 from .epochs import MAX_RATE_HZ, AidingSensor
 from .gauss_markov import GaussMarkov
 from .lever import ned_to_ned, point_state
@@ -147,7 +148,7 @@ _Matrix = Annotated[tuple[tuple[Real, Real, Real], ...], BeforeValidator(_matrix
 _IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
-class MagConfig(Model):
+class MagConfig(Clocked):
     """A magnetometer: rate, lever arm, iron, noise, drift, range and LSB (docs/sensors.md)."""
 
     preset: Literal["rm3100", "lis3mdl", "bmm150"] = "lis3mdl"
@@ -219,6 +220,7 @@ class Magnetometer(AidingSensor):
 
     def __init__(self, config: MagConfig, seed: int, start, origin):
         super().__init__(config.rate_hz)
+        self.use_clock(config.clock, seed)
         self.config = config
         self.start = start
         self.origin = origin

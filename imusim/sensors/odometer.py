@@ -13,11 +13,12 @@ import numpy as np
 from pydantic import Field
 
 from ..core.contract import Column, Table
-from ..core.schema import Model, NonNegative, Positive, Real, Vector3
+from ..core.schema import NonNegative, Positive, Real, Vector3
 from ..core.streams import stream
 from ..nav import earth
 from ..nav import quaternion as quat
 from .base import Plugin, Run
+from .clock import Clocked
 from .epochs import MAX_RATE_HZ, AidingSensor
 
 __all__ = ["Odometer", "OdometerConfig", "wheel_speed"]
@@ -26,7 +27,7 @@ __all__ = ["Odometer", "OdometerConfig", "wheel_speed"]
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
 
 
-class OdometerConfig(Model):
+class OdometerConfig(Clocked):
     """A wheel odometer (car only): forward speed of a wheel (docs/aiding.md)."""
 
     rate_hz: Annotated[Real, Field(gt=0, le=MAX_RATE_HZ)] = 10.0
@@ -69,6 +70,7 @@ class Odometer(AidingSensor):
 
     def __init__(self, config, seed: int):
         super().__init__(config.rate_hz)
+        self.use_clock(config.clock, seed)
         self.config = config
         self.lever = np.array(config.lever_arm_m, dtype=float)
         self.scale = 1.0 + config.scale_factor_percent / 100.0

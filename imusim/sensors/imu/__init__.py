@@ -16,8 +16,9 @@ from typing import Any
 
 from pydantic import model_validator
 
-from ...core.schema import Model, issues
+from ...core.schema import issues
 from ..base import Plugin
+from ..clock import Clocked
 from .injector import BLOCK, ImuErrors
 from .params import (
     FLICKER_ADEV,
@@ -57,7 +58,7 @@ __all__ = [
 ]
 
 
-class ImuConfig(Model):
+class ImuConfig(Clocked):
     """The IMU's error model: a grade preset and per-sensor datasheet keys that override it.
 
     The sensor mappings are checked by :func:`imu_problems` (keys, units, values, conflicting

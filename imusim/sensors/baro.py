@@ -15,7 +15,7 @@ from ..core.contract import Column, Table
 from ..core.schema import NonNegative, Positive, Real
 from ..core.streams import stream
 from .base import Plugin
-from .clock import Clocked
+from .clock import ClockConfig, Clocked
 from .epochs import MAX_RATE_HZ, AidingSensor
 from .gauss_markov import GaussMarkov
 
@@ -30,6 +30,7 @@ class BaroConfig(Clocked):
     gm_sigma_m: NonNegative = 2.0
     gm_tau_s: Positive = 1800.0
     offset_m: Real = 0.0
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
 
 class Barometer(AidingSensor):

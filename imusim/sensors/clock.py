@@ -94,15 +94,14 @@ class ClockConfig(Model):
 
 
 class Clocked(Model):
-    """A sensor block with an optional ``clock:``; without one it dumps as before clocks were
-    added (the manifest of a run without clocks keeps its bytes)."""
-
-    clock: ClockConfig | None = None
+    """The base of a sensor block with an optional ``clock: ClockConfig | None = None`` field
+    (declared by the block, last, so that the listings of its keys keep their order): without a
+    clock it dumps as before clocks were added (a run without clocks keeps its bytes)."""
 
     @model_serializer(mode="wrap")
     def _without_ideal_clock(self, handler):
         data = handler(self)
-        if self.clock is None and isinstance(data, dict):
+        if getattr(self, "clock", None) is None and isinstance(data, dict):
             data.pop("clock", None)
         return data
 

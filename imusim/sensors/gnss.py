@@ -59,7 +59,7 @@ from ..core.schema import (
 from ..core.streams import stream
 from ..nav import earth
 from .base import Plugin, Run
-from .clock import Clocked
+from .clock import ClockConfig, Clocked
 from .epochs import AidingSensor, rate_problems
 from .gauss_markov import GaussMarkov
 from .lever import point_state as antenna_state
@@ -169,6 +169,7 @@ class GnssConfig(Clocked):
     outages: list[Outage] = Field(default_factory=list)
     dropout_probability: Probability = 0.0
     reported_accuracy_scale: Positive = 1.0
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
     def reported_sigmas(self) -> tuple[float, float, float]:
         """The accuracy the receiver reports: horizontal (north and east, each) and vertical

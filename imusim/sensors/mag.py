@@ -43,7 +43,7 @@ from ..core.schema import Positive, Real, Vector3, issues, preset_values
 from ..core.streams import stream
 from ..nav import quaternion as quat
 from .base import Plugin, Run
-from .clock import Clocked
+from .clock import ClockConfig, Clocked
 from .epochs import MAX_RATE_HZ, AidingSensor
 from .gauss_markov import GaussMarkov
 from .lever import ned_to_ned, point_state
@@ -163,6 +163,7 @@ class MagConfig(Clocked):
     gm_tau_s: Positive = 600.0
     range_ut: _PositiveAxes | None = None
     lsb_nt: Positive | None = None
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
     @model_validator(mode="before")
     @classmethod

@@ -18,7 +18,7 @@ from ..core.streams import stream
 from ..nav import earth
 from ..nav import quaternion as quat
 from .base import Plugin, Run
-from .clock import Clocked
+from .clock import ClockConfig, Clocked
 from .epochs import MAX_RATE_HZ, AidingSensor
 
 __all__ = ["Odometer", "OdometerConfig", "wheel_speed"]
@@ -35,6 +35,7 @@ class OdometerConfig(Clocked):
     scale_factor_percent: Annotated[Real, Field(gt=-100, lt=100)] = 0.5
     sigma_mps: NonNegative = 0.05
     pulses_per_m: Positive | None = None
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
 
 def wheel_speed(traj, t, lever_arm_m) -> np.ndarray:

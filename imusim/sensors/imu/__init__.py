@@ -18,7 +18,7 @@ from pydantic import model_validator
 
 from ...core.schema import issues
 from ..base import Plugin
-from ..clock import Clocked
+from ..clock import ClockConfig, Clocked
 from .injector import BLOCK, ImuErrors
 from .params import (
     FLICKER_ADEV,
@@ -68,6 +68,7 @@ class ImuConfig(Clocked):
     grade: str | None = None
     accelerometer: dict[str, Any] | None = None
     gyroscope: dict[str, Any] | None = None
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
     @model_validator(mode="after")
     def _check(self):

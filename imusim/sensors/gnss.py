@@ -59,6 +59,7 @@ from ..core.schema import (
 from ..core.streams import stream
 from ..nav import earth
 from .base import Plugin, Run
+from .clock import ClockConfig, Clocked
 from .epochs import AidingSensor, rate_problems
 from .gauss_markov import GaussMarkov
 from .lever import point_state as antenna_state
@@ -148,7 +149,7 @@ class Outage(Model):
         return self
 
 
-class GnssConfig(Model):
+class GnssConfig(Clocked):
     """A GNSS receiver: rate, epochs, lever arm, errors, outages (docs/aiding.md)."""
 
     preset: Literal["standalone", "sbas", "rtk"] = "standalone"
@@ -168,6 +169,7 @@ class GnssConfig(Model):
     outages: list[Outage] = Field(default_factory=list)
     dropout_probability: Probability = 0.0
     reported_accuracy_scale: Positive = 1.0
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
     def reported_sigmas(self) -> tuple[float, float, float]:
         """The accuracy the receiver reports: horizontal (north and east, each) and vertical
@@ -216,6 +218,7 @@ class GnssReceiver(AidingSensor):
 
     def __init__(self, config, seed: int):
         super().__init__(config.rate_hz, config.latency_s if config.align == "latency" else 0.0)
+        self.use_clock(config.clock, seed)
         self.config = config
         c = config
         dt = 1.0 / c.rate_hz

@@ -16,8 +16,9 @@ from typing import Any
 
 from pydantic import model_validator
 
-from ...core.schema import Model, issues
+from ...core.schema import issues
 from ..base import Plugin
+from ..clock import ClockConfig, Clocked
 from .injector import BLOCK, ImuErrors
 from .params import (
     FLICKER_ADEV,
@@ -57,7 +58,7 @@ __all__ = [
 ]
 
 
-class ImuConfig(Model):
+class ImuConfig(Clocked):
     """The IMU's error model: a grade preset and per-sensor datasheet keys that override it.
 
     The sensor mappings are checked by :func:`imu_problems` (keys, units, values, conflicting
@@ -67,6 +68,7 @@ class ImuConfig(Model):
     grade: str | None = None
     accelerometer: dict[str, Any] | None = None
     gyroscope: dict[str, Any] | None = None
+    clock: ClockConfig | None = None  # the sensor's own clock (imusim.sensors.clock)
 
     @model_validator(mode="after")
     def _check(self):

@@ -124,12 +124,14 @@ def test_shipped_profile_loads_and_is_feasible(path):
     assert profile.source == str(path)
     assert profile.imu_rate_hz == 100
     assert profile.description
-    assert profile_from_dict(profile.resolved()).resolved() == profile.resolved()
+    # From the profile's own place: a recorded trajectory's file is relative to it.
+    again = profile_from_dict(profile.resolved(), source=str(path))
+    assert again.resolved() == profile.resolved()
     if not _walkable(profile):
         # A waypoint route or a recorded trajectory: the builder is the independent check
         # there (tests/test_waypoints.py, tests/test_recorded.py); here, that it builds and
         # flies inside the vehicle's limits.
-        traj = build_trajectory(profile)
+        traj = build_trajectory(profile, str(path))
         m = traj.motion(traj.epoch_times(10.0))
         speed = np.linalg.norm(m.v_ned, axis=-1)
         assert traj.duration > 10 and np.all(np.isfinite(speed)) and speed.max() <= 40
@@ -140,7 +142,6 @@ def test_shipped_profile_loads_and_is_feasible(path):
         assert max(info["lateral"]) <= 4
     if profile.vehicle == "aircraft":
         assert max(info["turn_rates"]) <= 3
-    assert profile_from_dict(profile.resolved()).resolved() == profile.resolved()
 
 
 def _walkable(profile) -> bool:

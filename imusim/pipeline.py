@@ -241,7 +241,9 @@ def plan(profile, *, seed=0, rate_hz=None, imu=None, duration_s=None) -> Plan:
     rate = float(profile.imu_rate_hz)
     # Sensor settings that need the run: rates against an overridden IMU rate, the outages and
     # the latency against the profile's duration (a shorter run just ends before them).
-    profile.check_run(rate, (traj.n_epochs(rate) - 1) / rate)
+    # The start point too: which satellites a raw GNSS receiver sees there.
+    origin = tuple(float(v[0]) for v in traj.position(np.array([0.0])))
+    profile.check_run(rate, (traj.n_epochs(rate) - 1) / rate, origin)
     if duration_s is not None:
         if duration_s > traj.duration + DURATION_TOLERANCE_S:
             raise DurationError(source, traj.duration, duration_s)  # never clipped silently

@@ -85,4 +85,5 @@ _TAKES = {
     "kitti": ("rate_hz",),
     "kalibr": ("imu_orientation",),
     "csv": (),
+    "rinex": (),
 }

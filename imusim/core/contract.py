@@ -56,10 +56,15 @@ class Column:
 
 @dataclass(frozen=True)
 class Table:
-    """A table of a dataset (``<name>.parquet``): its columns in file order."""
+    """A table of a dataset (``<name>.parquet``): its columns in file order.
+
+    ``long`` tables hold several rows per epoch (one per satellite of ``gnss_raw``): their
+    ``t`` is non-decreasing instead of strictly increasing.
+    """
 
     name: str
     columns: dict[str, Column]
+    long: bool = False
 
     @property
     def column_names(self) -> list[str]:
@@ -72,6 +77,7 @@ class Table:
         return Table(
             self.name,
             {c: col for c, col in self.columns.items() if c in present or col.added is None},
+            self.long,
         )
 
 

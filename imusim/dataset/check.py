@@ -184,11 +184,14 @@ def _check_values(f: pq.ParquetFile, table: Table, t_digest) -> str | None:
                 )
             if name == "t" and len(values):
                 steps = np.diff(values, prepend=last_t)
-                if not (steps > 0).all():
-                    k = int(np.flatnonzero(~(steps > 0))[0])
+                # A long table (several rows per epoch) repeats t; it must still not go back.
+                ok = steps >= 0 if table.long else steps > 0
+                if not ok.all():
+                    k = int(np.flatnonzero(~ok)[0])
                     before = values[k - 1] if k else last_t
+                    how = "non-decreasing" if table.long else "strictly increasing"
                     return (
-                        f"t is not strictly increasing at row {row + k} (t = "
+                        f"t is not {how} at row {row + k} (t = "
                         f"{float(values[k])!r} s after {float(before)!r} s)"
                     )
                 last_t = float(values[-1])

@@ -349,6 +349,8 @@ def _check_tables(path, mpath, manifest, configs, rate, duration) -> None:
             if f"{table.name}.parquet" not in files:
                 continue
             first, _, _ = _t_ends(path / f"{table.name}.parquet")
+            if table.long:
+                first = np.unique(first)  # one row per satellite: the epochs are the distinct t
             step = _steps_match(first, float(sensor_rate), True)
             if step is not None:
                 _fail(

@@ -9,7 +9,9 @@
   ``mav0/state_groundtruth_estimate0``);
 - ``kitti``: OxTS packets as in the KITTI raw data (``oxts/data/*.txt``, ``timestamps.txt``);
 - ``kalibr``: Kalibr's ``imu.yaml`` noise terms;
-- ``csv``: one CSV per table, units in the headers, and the manifest.
+- ``csv``: one CSV per table, units in the headers, and the manifest;
+- ``rinex``: RINEX 3.04 observation and navigation files of the raw GPS observables
+  (``gnss_raw``).
 
 Every export is checked before anything is written (the format, its options, the optional
 package it needs, the target and the dataset itself, with
@@ -65,6 +67,7 @@ FORMATS = {
     "kitti": "imusim.formats.kitti",
     "kalibr": "imusim.formats.kalibr",
     "csv": "imusim.formats.csv",
+    "rinex": "imusim.formats.rinex",
 }
 
 

@@ -272,23 +272,24 @@ class _Motion(Model):
         """``(plug-in, block)`` of every registered sensor, the block None where not given."""
         return [(p, getattr(self, p.key)) for p in plugins()]
 
-    def sensor_problems(self, imu_rate_hz: float, duration_s: float | None = None):
+    def sensor_problems(self, imu_rate_hz: float, duration_s: float | None = None, origin=None):
         """``(key path, message)`` of every sensor setting the run cannot honour."""
-        run = Run(self.vehicle, float(imu_rate_hz), self.start, duration_s)
+        run = Run(self.vehicle, float(imu_rate_hz), self.start, duration_s, origin)
         out: list[tuple[tuple, str]] = []
         for plugin, config in self.sensors():
             if config is not None and plugin.problems is not None:
                 out += [((plugin.key, *loc), msg) for loc, msg in plugin.problems(config, run)]
         return out
 
-    def check_run(self, imu_rate_hz: float, duration_s: float) -> None:
+    def check_run(self, imu_rate_hz: float, duration_s: float, origin=None) -> None:
         """Check the sensors against the run: its IMU rate (after a ``--rate`` override) and its
-        duration (the time of the last IMU epoch, known once the trajectory is built).
+        duration (the time of the last IMU epoch, known once the trajectory is built), and
+        the start point ``origin`` (lat, lon [rad], alt [m]) when known.
 
         Raises :class:`ProfileError` naming the key path (``gnss.outages[1].end_s``).  A run of
         more than :data:`MAX_EPOCHS` IMU epochs is refused at ``imu_rate_hz``.
         """
-        problems = self.sensor_problems(imu_rate_hz, duration_s)
+        problems = self.sensor_problems(imu_rate_hz, duration_s, origin)
         epochs = duration_s * imu_rate_hz + 1
         if not epochs <= MAX_EPOCHS:
             problems.insert(

@@ -39,6 +39,7 @@ MODULES = (
     "imusim.sensors.odometer",
     "imusim.sensors.baro",
     "imusim.sensors.mag",
+    "imusim.sensors.gnss_raw",
 )
 ENTRY_POINT_GROUP = "imusim.sensors"
 

@@ -1,0 +1,168 @@
+"""Raw GPS L1 C/A observables: the ``gnss_raw:`` block (docs/gnss-raw.md).
+
+One row per epoch and satellite above the elevation mask: pseudorange, carrier phase, Doppler
+and C/N0 as a receiver measures them, with every true component beside them (geometric range,
+satellite and receiver clocks, ionosphere, troposphere, noise), from the nominal constellation
+shipped as ``nominal_gps.csv`` (:mod:`.orbits`) and the models of :mod:`.atmosphere` and
+:mod:`.receiver`.  ``imusim export DATASET --format rinex`` writes them as RINEX 3.04.
+
+The receiver clock is the two-state model (bias, drift) driven by the white- and
+random-walk-frequency coefficients h0 and h_-2 of a temperature-compensated crystal oscillator:
+h0 = 2e-19 s, h_-2 = 2e-20 1/s, the "TCXO (low quality)" row of Brown & Hwang, Introduction to
+Random Signals and Applied Kalman Filtering (3rd ed., Table 9.1).  Defaults give a working
+receiver: ``gnss_raw: {}``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from ...core.contract import Column, Table
+from ...core.messages import num
+from ...core.schema import Model, NonNegative, Positive, Real, Vector3
+from ...core.timebase import gps_time
+from ..base import Plugin, Run
+from ..epochs import rate_problems
+from . import orbits
+from .atmosphere import KLOBUCHAR_ALPHA, KLOBUCHAR_BETA
+from .receiver import RawReceiver, light_time, look_angles
+
+__all__ = ["TABLE", "GnssRawConfig", "RawReceiver", "problems"]
+
+Coefficients4 = tuple[Real, Real, Real, Real]
+
+
+class GnssRawConfig(Model):
+    """A raw GPS L1 C/A receiver: rate, antenna, mask, clock, noise, ionosphere model."""
+
+    constellation: Literal["gps"] = "gps"
+    rate_hz: Annotated[Real, Field(ge=0.1, le=20.0)] = 1.0
+    lever_arm_m: Vector3 = (0.0, 0.0, 0.0)
+    elevation_mask_deg: Annotated[Real, Field(ge=0.0, lt=90.0)] = 10.0
+    clock_bias_s: Annotated[Real, Field(ge=-1e-3, le=1e-3)] = 1.0e-4
+    clock_drift: Annotated[Real, Field(ge=-1e-5, le=1e-5)] = 1.0e-8
+    clock_h0: NonNegative = 2.0e-19
+    clock_h_minus2: NonNegative = 2.0e-20
+    code_sigma_zenith_m: NonNegative = 0.3
+    phase_sigma_zenith_cycles: NonNegative = 0.01
+    doppler_sigma_zenith_hz: NonNegative = 0.05
+    cn0_zenith_dbhz: Positive = 48.0
+    cn0_horizon_dbhz: Positive = 33.0
+    klobuchar_alpha: Coefficients4 = KLOBUCHAR_ALPHA
+    klobuchar_beta: Coefficients4 = KLOBUCHAR_BETA
+
+
+def problems(config: GnssRawConfig, run: Run) -> list[tuple[tuple, str]]:
+    """What the run cannot honour: the rate against the IMU rate, a start outside the shipped
+    constellation's validity, and no satellite above the mask at the start point."""
+    out = rate_problems(config.rate_hz, run.imu_rate_hz)
+    m = round(run.imu_rate_hz / config.rate_hz)
+    if not out and (m < 1 or m * config.rate_hz != run.imu_rate_hz):
+        out.append(
+            (
+                ("rate_hz",),
+                "every raw GNSS epoch is an IMU epoch, so rate_hz must divide the IMU rate "
+                f"({num(run.imu_rate_hz)} Hz) exactly; got {num(config.rate_hz)}",
+            )
+        )
+    first, until = orbits.validity()
+    day = run.start.date()
+    if not first <= day < until:
+        out.append(
+            (
+                (),
+                f"the run starts on {day.isoformat()} but the shipped nominal GPS constellation "
+                f"({orbits.ALMANAC.name}) is valid for starts from {first.isoformat()} to "
+                f"before {until.isoformat()}; set start_time within that range",
+            )
+        )
+        return out
+    if run.origin is not None and run.duration_s is not None:
+        import numpy as np
+
+        from ...nav import earth
+
+        lat, lon, alt = run.origin
+        gps0 = gps_time(run.start)["gps_seconds"]
+        times = np.arange(0.0, run.duration_s + 1e-9, 600.0)
+        eph = orbits.ephemerides(gps0, gps0 + run.duration_s)
+        prn = orbits.nominal()["prn"]
+        r = np.repeat(earth.geodetic_to_ecef(lat, lon, alt)[None, :], len(times), 0)
+        r_s = light_time(eph, prn, gps0 + times, r)[2]
+        el = look_angles(np.full(len(times), lat), np.full(len(times), lon), r, r_s)[0]
+        seen = (el >= math.radians(config.elevation_mask_deg)).sum(1)
+        if seen.min() == 0:
+            k = int(np.argmin(seen))
+            out.append(
+                (
+                    ("elevation_mask_deg",),
+                    f"no GPS satellite is above the elevation mask of "
+                    f"{num(config.elevation_mask_deg)} deg at the start point at t = "
+                    f"{num(float(times[k]))} s; lower the mask (0 <= mask < 90)",
+                )
+            )
+    return out
+
+
+def _c(unit, text, frame="-"):
+    return Column(unit, text, frame)
+
+
+TABLE = Table(
+    "gnss_raw",
+    {
+        "t": _c("s", "epoch: GPS time of reception, time since the start of the run (several rows "
+                     "per epoch, one per satellite above the mask)"),
+        "prn": _c("1", "GPS PRN of the satellite (an integer)"),
+        "pseudorange": _c("m", "L1 C/A pseudorange C1C: true_range + true_rx_clock - "
+                               "true_sat_clock + true_iono + true_tropo + true_code_noise"),
+        "carrier_phase": _c("cycles", "L1 carrier phase L1C: (true_range + true_rx_clock - "
+                                      "true_sat_clock - true_iono + true_tropo) / lambda_L1 + "
+                                      "true_ambiguity + true_phase_noise"),
+        "doppler": _c("Hz", "L1 Doppler D1C: -(true_range_rate + true_rx_clock_rate - "
+                            "true_sat_clock_rate) / lambda_L1 + true_doppler_noise"),
+        "cn0": _c("dB-Hz", "carrier-to-noise density S1C, linear in sin(elevation)"),
+        "elevation": _c("rad", "elevation of the satellite at the antenna (geodetic up)", "NED"),
+        "azimuth": _c("rad", "azimuth of the satellite from north, clockwise, [0, 2 pi)", "NED"),
+        "true_range": _c("m", "geometric range |r_sat(t - tau) - r_ant(t)| with the light "
+                              "time tau and the Sagnac rotation", "ECEF"),
+        "true_sat_clock": _c("m", "c times the satellite clock on L1 at transmission: af0 + af1 "
+                                  "dt + af2 dt^2 + relativity - TGD"),
+        "true_rx_clock": _c("m", "c times the receiver clock bias (two-state clock model)"),
+        "true_iono": _c("m", "Klobuchar ionospheric delay on L1 (code delay, phase advance)"),
+        "true_tropo": _c("m", "Saastamoinen tropospheric delay, mapped with 1 / sin(elevation)"),
+        "true_code_noise": _c("m", "white code noise, sigma code_sigma_zenith_m / sin(el)"),
+        "true_phase_noise": _c("cycles", "white phase noise, phase_sigma_zenith_cycles / sin(el)"),
+        "true_doppler_noise": _c("Hz", "white Doppler noise, doppler_sigma_zenith_hz / sin(el)"),
+        "true_ambiguity": _c("cycles", "integer carrier-phase ambiguity, one per satellite for "
+                                       "the run (no cycle slips)"),
+        "true_range_rate": _c("m/s", "d true_range / dt: the exact rate of the light-time range"),
+        "true_sat_clock_rate": _c("m/s", "c times the satellite clock's rate"),
+        "true_rx_clock_rate": _c("m/s", "c times the receiver clock's drift"),
+        "true_relativity": _c("m", "c times the relativistic clock term F e sqrt(A) sin(E), "
+                                   "part of true_sat_clock"),
+        "true_tgd": _c("m", "c times the satellite's TGD (subtracted in true_sat_clock)"),
+        **{f"true_sat_{a}": _c("m", f"satellite {a} at transmission, resolved in the ECEF frame "
+                                    "of reception (Sagnac rotation applied)", "ECEF")
+           for a in "xyz"},
+        **{f"true_ant_{a}": _c("m", f"antenna {a} at reception (lever arm applied)", "ECEF")
+           for a in "xyz"},
+    },
+    long=True,
+)  # fmt: skip
+
+PLUGIN = Plugin(
+    key="gnss_raw",
+    config=GnssRawConfig,
+    build=lambda config, seed, run: RawReceiver(config, seed, run.start),
+    summary="raw GPS L1 C/A receiver: pseudorange, carrier phase, Doppler, C/N0 per satellite",
+    tables=(TABLE,),
+    problems=problems,
+    convention=(
+        "one row per epoch and satellite; pseudorange, carrier_phase [cycles], doppler [Hz], cn0 "
+        "[dB-Hz] of GPS L1 C/A; true_<c> are the exact components of the measurements"
+    ),
+)

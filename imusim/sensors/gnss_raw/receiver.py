@@ -1,0 +1,230 @@
+"""The raw GPS L1 C/A receiver: pseudorange, carrier phase, Doppler and C/N0 per satellite.
+
+At each epoch t (GPS time of reception, the dataset's grid) the antenna is at the lever arm on
+the trajectory (:func:`imusim.sensors.lever.point_state`).  For each satellite the time of
+flight tau is iterated (light time): the satellite is taken at t - tau from its broadcast
+ephemeris and turned by Omega_e tau about the pole (Sagnac: the ECEF frame of transmission
+against that of reception), until tau = |r_s - r_a| / c.  Then, all in metres unless stated,
+
+* P = rho + c dt_r - c dt^s + I + T + e_P,
+* L = (rho + c dt_r - c dt^s - I + T) / lambda + N + e_L  [cycles],
+* D = -(rho_dot + c ddt_r - c ddt^s) / lambda + e_D  [Hz],
+
+rho the geometric range (light time and Sagnac included), dt^s the satellite clock on L1
+(af0, af1, af2, relativity, - TGD), dt_r the receiver clock, I Klobuchar, T Saastamoinen, N an
+integer per satellite for the run, and rho_dot the exact range rate of the light-time range
+(satellite velocity turned with the frame, the antenna's velocity, and the (1 - tau_dot)
+factor of the moving transmission time).  Noise is white, sigma_zenith / sin(elevation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...core.streams import stream
+from ...core.timebase import gps_time
+from ...nav import earth
+from ..epochs import AidingSensor
+from ..lever import point_state
+from .atmosphere import klobuchar_s, saastamoinen_m
+from .orbits import (
+    ALMANAC,
+    C_MPS,
+    OMEGA_E,
+    SECONDS_PER_WEEK,
+    almanac_digest,
+    ephemerides,
+    nominal,
+    satellite_state,
+    satellite_velocity,
+)
+
+__all__ = ["L1_HZ", "RawReceiver", "clock_q", "look_angles"]
+
+L1_HZ = 1575.42e6
+LAMBDA_L1_M = C_MPS / L1_HZ
+STREAMS = ("clock", "code", "phase", "doppler", "ambiguity")
+
+
+def clock_q(h0: float, h_minus2: float, dt_s: float) -> np.ndarray:
+    """Process noise of the two-state clock (bias [s], drift [s/s]) over dt_s, from the
+    Allan-variance coefficients h0 (white frequency) and h_-2 (random-walk frequency):
+    S_f = h0 / 2, S_g = 2 pi^2 h_-2;
+    Q = [[S_f dt + S_g dt^3 / 3, S_g dt^2 / 2], [S_g dt^2 / 2, S_g dt]]."""
+    sf, sg = h0 / 2.0, 2.0 * np.pi**2 * h_minus2
+    return np.array(
+        [[sf * dt_s + sg * dt_s**3 / 3.0, sg * dt_s**2 / 2.0], [sg * dt_s**2 / 2.0, sg * dt_s]]
+    )
+
+
+def _ecef_to_ned(c_en, v):
+    return np.einsum("...ij,...j->...i", c_en, v)
+
+
+def look_angles(lat, lon, r_ant, r_sat):
+    """Elevation and azimuth [rad] and range [m] of satellites r_sat (n, m, 3) from antennas at
+    geodetic lat, lon (n,) [rad] and r_ant (n, 3)."""
+    los = r_sat - r_ant[:, None, :]
+    rho = np.linalg.norm(los, axis=-1)
+    c_en = earth.dcm_ecef_to_ned(np.asarray(lat, float), np.asarray(lon, float))
+    u = _ecef_to_ned(c_en[:, None, :, :], los / rho[..., None])
+    return np.arcsin(-u[..., 2]), np.mod(np.arctan2(u[..., 1], u[..., 0]), 2 * np.pi), rho
+
+
+def light_time(eph, prn, t_rx_gps_s, r_ant):
+    """Satellite states at transmission, by the light-time iteration with the Sagnac rotation.
+
+    ``t_rx_gps_s`` (n,), ``r_ant`` (n, 3); satellites ``prn`` (m,).  Returns the set index,
+    transmission time (n, m), the satellite position in the ECEF frame of reception (n, m, 3),
+    its L1 clock and relativistic term [s] (n, m), and the range rho [m] (n, m).
+    """
+    t = np.broadcast_to(np.asarray(t_rx_gps_s, dtype=float)[:, None], (len(r_ant), len(prn)))
+    p = np.broadcast_to(prn, t.shape)
+    tau = np.full(t.shape, 0.075)
+    for _ in range(4):  # |d tau| < 1e-7 s after 2, < 1e-13 s after 3
+        t_tx = t - tau
+        idx = eph.select(p.ravel(), t_tx.ravel())
+        r, clock, rel = satellite_state(eph, idx, t_tx.ravel())
+        r_rot = sagnac(r.reshape(*t.shape, 3), tau)
+        rho = np.linalg.norm(r_rot - r_ant[:, None, :], axis=-1)
+        tau = rho / C_MPS
+    # The last pass used the previous tau: recompute at the converged one for consistency.
+    t_tx = t - tau
+    idx = eph.select(p.ravel(), t_tx.ravel())
+    r, clock, rel = satellite_state(eph, idx, t_tx.ravel())
+    r_rot = sagnac(r.reshape(*t.shape, 3), tau)
+    rho = np.linalg.norm(r_rot - r_ant[:, None, :], axis=-1)
+    return idx.reshape(t.shape), t_tx, r_rot, clock.reshape(t.shape), rel.reshape(t.shape), rho
+
+
+def sagnac(r, tau):
+    """ECEF vectors of the transmission frame re-resolved in the frame tau later (the Earth
+    turned by Omega_e tau about z)."""
+    th = OMEGA_E * tau
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([c * r[..., 0] + s * r[..., 1], -s * r[..., 0] + c * r[..., 1], r[..., 2]], -1)
+
+
+class RawReceiver(AidingSensor):
+    """The receiver of a profile's ``gnss_raw:`` block (:class:`GnssRawConfig`)."""
+
+    name = "gnss_raw"
+
+    def __init__(self, config, seed: int, start):
+        super().__init__(config.rate_hz, 0.0)
+        self.config = config
+        self.lever = np.array(config.lever_arm_m, dtype=float)
+        self.gps0 = gps_time(start)["gps_seconds"]
+        self.start = start
+        self.eph = None
+        self.prn = nominal()["prn"]
+        self.mask_rad = np.radians(config.elevation_mask_deg)
+        self.rng = {s: stream(seed, "gnss_raw", s) for s in STREAMS}
+        n = len(self.prn)
+        self.ambiguity = self.rng["ambiguity"].integers(-1_000_000, 1_000_001, n).astype(float)
+        self.state = np.array([config.clock_bias_s, config.clock_drift])
+        dt = 1.0 / config.rate_hz
+        self.q = clock_q(config.clock_h0, config.clock_h_minus2, dt)
+        self.chol = np.linalg.cholesky(self.q)
+        self.dt = dt
+        # As the NAV header's D12.4 fields carry them, so that a user's solver sees the model.
+        self.alpha = [float(f"{a:.4E}") for a in config.klobuchar_alpha]
+        self.beta = [float(f"{b:.4E}") for b in config.klobuchar_beta]
+
+    def _clock(self, n):
+        """Bias [s] and drift [s/s] at the next n epochs (the first one is the current state)."""
+        w = self.rng["clock"].standard_normal((n, 2)) @ self.chol.T
+        drift = self.state[1] + np.concatenate([[0.0], np.cumsum(w[:-1, 1])])
+        bias = self.state[0] + np.concatenate([[0.0], np.cumsum(drift[:-1] * self.dt + w[:-1, 0])])
+        self.state = np.array([bias[-1] + drift[-1] * self.dt + w[-1, 0], drift[-1] + w[-1, 1]])
+        return bias, drift
+
+    def measure(self, traj, lo, hi):
+        c = self.config
+        if self.eph is None:
+            end = self.gps0 + self.grid.t_last
+            self.eph = ephemerides(self.gps0, end)
+        n = hi - lo
+        t = self.grid.time(np.arange(lo, hi))
+        t_gps = self.gps0 + t
+        lat, lon, alt, v_ned = point_state(traj, t, self.lever)
+        r_a = earth.geodetic_to_ecef(lat, lon, alt)
+        v_a = np.einsum("nji,nj->ni", earth.dcm_ecef_to_ned(lat, lon), v_ned)  # C_n^e v
+        bias_s, drift = self._clock(n)
+
+        idx, t_tx, r_s, clk_s, rel_s, rho = light_time(self.eph, self.prn, t_gps, r_a)
+        el, az, _ = look_angles(lat, lon, r_a, r_s)
+        ep, sat = np.nonzero(el >= self.mask_rad)  # epoch-major, PRN ascending
+        el, az, rho, tau = el[ep, sat], az[ep, sat], rho[ep, sat], rho[ep, sat] / C_MPS
+        r_s, clk_s, rel_s = r_s[ep, sat], clk_s[ep, sat], rel_s[ep, sat]
+        v_s, clk_rate = satellite_velocity(self.eph, idx[ep, sat], t_tx[ep, sat])
+        v_s = sagnac(v_s, tau)
+        e = (r_s - r_a[ep]) / rho[:, None]
+        z_cross = np.stack([-r_s[:, 1], r_s[:, 0], np.zeros(len(rho))], -1)  # z x r_s
+        num = np.sum(e * (v_s - v_a[ep]), -1)
+        den = 1.0 + (OMEGA_E * np.sum(e * z_cross, -1) + np.sum(e * v_s, -1)) / C_MPS
+        rho_dot = num / den
+
+        cl = C_MPS
+        sat_clock = cl * clk_s
+        rx_clock = cl * bias_s[ep]
+        iono = cl * klobuchar_s(
+            lat[ep], lon[ep], el, az, np.mod(t_gps[ep], SECONDS_PER_WEEK),
+            self.alpha, self.beta,
+        )  # fmt: skip
+        tropo = saastamoinen_m(lat[ep], alt[ep], el)
+        m = len(rho)
+        sin_el = np.sin(el)
+        e_code = self.rng["code"].standard_normal(m) * c.code_sigma_zenith_m / sin_el
+        e_phase = self.rng["phase"].standard_normal(m) * c.phase_sigma_zenith_cycles / sin_el
+        e_dopp = self.rng["doppler"].standard_normal(m) * c.doppler_sigma_zenith_hz / sin_el
+        amb = self.ambiguity[sat]
+        cn0 = c.cn0_horizon_dbhz + (c.cn0_zenith_dbhz - c.cn0_horizon_dbhz) * sin_el
+        rx_rate = cl * drift[ep]
+        sat_rate = cl * clk_rate
+        return {
+            "t": t[ep],
+            "prn": self.prn[sat].astype(float),
+            "pseudorange": rho + rx_clock - sat_clock + iono + tropo + e_code,
+            "carrier_phase": (rho + rx_clock - sat_clock - iono + tropo) / LAMBDA_L1_M
+            + amb
+            + e_phase,
+            "doppler": -(rho_dot + rx_rate - sat_rate) / LAMBDA_L1_M + e_dopp,
+            "cn0": cn0,
+            "elevation": el,
+            "azimuth": az,
+            "true_range": rho,
+            "true_sat_clock": sat_clock,
+            "true_rx_clock": rx_clock,
+            "true_iono": iono,
+            "true_tropo": tropo,
+            "true_code_noise": e_code,
+            "true_phase_noise": e_phase,
+            "true_doppler_noise": e_dopp,
+            "true_ambiguity": amb,
+            "true_range_rate": rho_dot,
+            "true_sat_clock_rate": sat_rate,
+            "true_rx_clock_rate": rx_rate,
+            "true_relativity": cl * rel_s,
+            "true_tgd": cl * self.eph.fields["tgd"][idx[ep, sat]],
+            "true_sat_x": r_s[:, 0],
+            "true_sat_y": r_s[:, 1],
+            "true_sat_z": r_s[:, 2],
+            "true_ant_x": r_a[ep, 0],
+            "true_ant_y": r_a[ep, 1],
+            "true_ant_z": r_a[ep, 2],
+        }
+
+    def manifest_entry(self):
+        eph = self.eph
+        return {
+            **self.config.model_dump(mode="json"),
+            "signal": "GPS L1 C/A",
+            "almanac": ALMANAC.name,
+            "almanac_sha256": almanac_digest(),
+            "ephemeris_toe_gps_s": None
+            if eph is None
+            else [float(eph.toe_gps_s[0]), float(eph.toe_gps_s[-1])],
+            "clock_q": self.q.tolist(),
+            "streams": [["gnss_raw", s] for s in STREAMS],
+        }

@@ -285,41 +285,48 @@ def test_georinex_reads_the_observations(run):
         assert abs(float(got.S1C) - row.cn0) < 1e-3
 
 
-def test_own_single_point_solution(run):
+def _own_solution(root, t, every: int):
+    """This file's solver on every ``every``-th epoch of the RINEX files: (horizontal,
+    vertical errors [m], epochs solved, epochs tried)."""
     import georinex
 
-    root, t = run
     nav = _nav(root)
     alpha = [float(v) for v in nav.attrs["ionospheric_corr_GPS"][:4]]
     beta = [float(v) for v in nav.attrs["ionospheric_corr_GPS"][4:8]]
     orbits = Orbits(nav)
     obs = georinex.load(root / "rnx" / "obs.rnx")
     truth = _truth_by_epoch(t)
-    week, sow = _start(root)
-    gps0 = week * 604800.0 + sow
     epochs = sorted(truth)
+    assert obs.time.size == len(epochs)
     h, v, n = [], [], 0
-    for k, te in enumerate(epochs[::5]):  # every 5th epoch: the solver is plain Python
-        ep = obs.isel(time=k * 5)
-        tag = np.datetime64(ep.time.values, "ns")
-        # Tag in GPS seconds: its offset from the first epoch's GPS time plus that.
-        t_tag = gps0 + (tag - np.datetime64(obs.time.values[0], "ns")) / np.timedelta64(1, "s")
-        t_tag += float(t.true_rx_clock.iloc[0]) / C
+    for k in range(0, len(epochs), every):
+        ep = obs.isel(time=k)
+        # The time tag (receiver clock, GPS time scale) as GPS seconds since the GPS epoch.
+        tag = np.datetime64(ep.time.values, "ns") - np.datetime64("1980-01-06T00:00:00", "ns")
+        t_tag = tag / np.timedelta64(1, "s")
         pr = [(int(sv[1:]), float(ep.C1C.sel(sv=sv))) for sv in ep.sv.values
               if np.isfinite(float(ep.C1C.sel(sv=sv)))]  # fmt: skip
         x, used = _solve(pr, orbits, alpha, beta, t_tag)
         if used < 4:
             continue
         n += 1
-        dh, dv = _errors(x[:3], truth[te])
+        dh, dv = _errors(x[:3], truth[epochs[k]])
         h.append(dh)
         v.append(dv)
-    _bounds(h, v, n, len(epochs[::5]))
+    return h, v, n, len(range(0, len(epochs), every))
 
 
-@pytest.mark.skipif(shutil.which("rnx2rtkp") is None, reason="RTKLIB is not installed")
+def test_own_single_point_solution(run):
+    root, t = run
+    _bounds(*_own_solution(root, t, 5))  # every 5th epoch: the solver is plain Python
+
+
 def test_rtklib_single_point_solution(run):
     root, t = run
+    if shutil.which("rnx2rtkp") is None:
+        # Without RTKLIB (Debian package rtklib) this file's solver takes every epoch.
+        _bounds(*_own_solution(root, t, 1))
+        return
     out = root / "rnx" / "sol.pos"
     # In single mode RTKLIB corrects neither atmosphere unless told: broadcast ionosphere
     # (the NAV header's Klobuchar coefficients) and its Saastamoinen model.
@@ -382,3 +389,23 @@ def test_rinex_export_without_raw_observables_is_refused(tmp_path):
     assert r.returncode == 2
     assert "gnss_raw" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "rnx").exists()
+
+
+def test_rinex_export_does_not_depend_on_row_groups(run, tmp_path, monkeypatch):
+    """Epochs cut across row groups (as in a long run) give the same files byte for byte."""
+    import imusim.dataset.arrays as arrays
+    from imusim.formats import export
+
+    root, _ = run
+    whole = arrays.iter_row_groups
+
+    def small_groups(path, name, columns=None):
+        for group in whole(path, name, columns):
+            n = len(next(iter(group.values())))
+            for lo in range(0, n, 7):  # 7 rows: never a whole epoch of 9 satellites
+                yield {c: v[lo : lo + 7] for c, v in group.items()}
+
+    monkeypatch.setattr(arrays, "iter_row_groups", small_groups)
+    export(root / "ds", "rinex", tmp_path / "rnx", quiet=True)
+    for name in ("obs.rnx", "nav.rnx"):
+        assert (tmp_path / "rnx" / name).read_bytes() == (root / "rnx" / name).read_bytes()

@@ -409,3 +409,19 @@ def test_rinex_export_does_not_depend_on_row_groups(run, tmp_path, monkeypatch):
     export(root / "ds", "rinex", tmp_path / "rnx", quiet=True)
     for name in ("obs.rnx", "nav.rnx"):
         assert (tmp_path / "rnx" / name).read_bytes() == (root / "rnx" / name).read_bytes()
+
+
+def test_rows_do_not_depend_on_the_windows(run, tmp_path):
+    """The same run streamed in windows of 997 IMU epochs (cutting epochs' satellites across
+    windows never happens, but clock and noise draws cross them) gives the same table."""
+    import yaml
+
+    from imusim import pipeline
+    from imusim.dataset.arrays import read_table
+
+    root, t = run
+    profile = yaml.safe_load(PROFILE + "gnss_raw: {}\n")
+    pipeline.generate(profile, tmp_path / "b", chunk_epochs=997)
+    b = read_table(tmp_path / "b", "gnss_raw")
+    for c in t.columns:
+        np.testing.assert_array_equal(b[c], t[c].to_numpy(), err_msg=c)

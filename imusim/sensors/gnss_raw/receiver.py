@@ -125,19 +125,31 @@ class RawReceiver(AidingSensor):
         self.state = np.array([config.clock_bias_s, config.clock_drift])
         dt = 1.0 / config.rate_hz
         self.q = clock_q(config.clock_h0, config.clock_h_minus2, dt)
-        self.chol = np.linalg.cholesky(self.q)
+        # Lower factor of Q, written out: Q is singular when h0 or h_-2 is 0.
+        l00 = float(np.sqrt(self.q[0, 0]))
+        l10 = float(self.q[1, 0] / l00) if l00 > 0 else 0.0
+        l11 = float(np.sqrt(max(self.q[1, 1] - l10**2, 0.0)))
+        self.chol = np.array([[l00, 0.0], [l10, l11]])
         self.dt = dt
         # As the NAV header's D12.4 fields carry them, so that a user's solver sees the model.
         self.alpha = [float(f"{a:.4E}") for a in config.klobuchar_alpha]
         self.beta = [float(f"{b:.4E}") for b in config.klobuchar_beta]
 
     def _clock(self, n):
-        """Bias [s] and drift [s/s] at the next n epochs (the first one is the current state)."""
-        w = self.rng["clock"].standard_normal((n, 2)) @ self.chol.T
-        drift = self.state[1] + np.concatenate([[0.0], np.cumsum(w[:-1, 1])])
-        bias = self.state[0] + np.concatenate([[0.0], np.cumsum(drift[:-1] * self.dt + w[:-1, 0])])
-        self.state = np.array([bias[-1] + drift[-1] * self.dt + w[-1, 0], drift[-1] + w[-1, 1]])
-        return bias, drift
+        """Bias [s] and drift [s/s] at the next n epochs (the first one is the current state).
+
+        Each value is the previous one plus its increment, added in epoch order (a cumulative
+        sum that starts from the carried state), so the values do not depend on the windows.
+        """
+        z = self.rng["clock"].standard_normal((n, 2))
+        ch = self.chol  # written out, not a BLAS product whose rounding may depend on n
+        w_bias = ch[0, 0] * z[:, 0]
+        w_drift = ch[1, 0] * z[:, 0] + ch[1, 1] * z[:, 1]
+        drift = np.cumsum(np.concatenate([[self.state[1]], w_drift]))
+        increments = drift[:-1] * self.dt + w_bias
+        bias = np.cumsum(np.concatenate([[self.state[0]], increments]))
+        self.state = np.array([bias[-1], drift[-1]])
+        return bias[:-1], drift[:-1]
 
     def measure(self, traj, lo, hi):
         c = self.config

@@ -187,13 +187,17 @@ def _check_values(f: pq.ParquetFile, table: Table, t_digest, repeats=False) -> s
                 )
             if name == "t" and len(values):
                 steps = np.diff(values, prepend=last_t)
-                ok = steps >= 0 if repeats else steps > 0
+                # A long table (several rows per epoch) repeats t, and so does a sensor whose
+                # clock duplicates samples; t must still not go back.
+                may_repeat = repeats or table.long
+                ok = steps >= 0 if may_repeat else steps > 0
                 if not ok.all():
                     k = int(np.flatnonzero(~ok)[0])
                     before = values[k - 1] if k else last_t
+                    how = "non-decreasing" if may_repeat else "strictly increasing"
                     return (
-                        f"t is not {'increasing' if repeats else 'strictly increasing'} at row "
-                        f"{row + k} (t = {float(values[k])!r} s after {float(before)!r} s)"
+                        f"t is not {how} at row {row + k} (t = "
+                        f"{float(values[k])!r} s after {float(before)!r} s)"
                     )
                 last_t = float(values[-1])
             if name == true_name and len(values):

@@ -1,4 +1,4 @@
-"""Write the nominal GPS constellation that ``gnss_raw:`` ships (imusim/sensors/gnss_raw/nominal_gps.csv).
+"""Write the nominal GPS constellation that ``gnss_raw:`` ships (sensors/gnss_raw/nominal_gps.csv).
 
 Run ``python benchmarks/gnss_nominal_constellation.py`` from the checkout; it rewrites the CSV.
 No download: every number is written here.

@@ -161,8 +161,7 @@ PLUGIN = Plugin(
     summary="raw GPS L1 C/A receiver: pseudorange, carrier phase, Doppler, C/N0 per satellite",
     tables=(TABLE,),
     problems=problems,
-    convention=(
-        "one row per epoch and satellite; pseudorange, carrier_phase [cycles], doppler [Hz], cn0 "
-        "[dB-Hz] of GPS L1 C/A; true_<c> are the exact components of the measurements"
-    ),
+    # No line in the dataset conventions: they are written into every file of every dataset,
+    # so a line here would change the files of datasets without this sensor. The table's own
+    # column metadata (TABLE) and docs/gnss-raw.md say what it holds, as for the magnetometer.
 )

@@ -168,6 +168,28 @@ def _corrected(X, pt: Points):
     return np.concatenate([pos, pt.v - X[:, VEL], qc], axis=-1)
 
 
+def _turned(P, x):
+    """P after the feedback of x: its attitude rows and columns turned as the estimate is,
+    by R(-x_att).
+
+    The attitude error is taken in the navigation frame about the estimate, eps with
+    T_hat = (I + [eps x]) T.  A turn theta of the body together with both triads (E_a and
+    E_g changed by -[theta x]) leaves every reading as it was; in the state it is the
+    direction (eps = T_hat theta, E residuals -[theta x]), which F and H at that T_hat leave
+    without information.  Fed back, T_hat turns by R(-x_att) and that direction with it: kept
+    in the old axes, P would hold the information of the observed directions along it, and the
+    filter would learn the tilt it cannot see (spurious information, overconfident in roll and
+    pitch over a long drive with both triads' misalignment as states).  For the directions the
+    data see, turning P by x_att's few milliradians changes it at second order."""
+    if not np.any(x[ATT]):
+        return P
+    R = quat.to_dcm(quat.from_rotvec(-x[ATT]))
+    P = P.copy()
+    P[ATT, :] = R @ P[ATT, :]
+    P[:, ATT] = P[:, ATT] @ R.T
+    return P
+
+
 def _feedback(est: Estimate, x, lay) -> None:
     """Apply x to the total state (errors subtracted, residuals added): x is then zero."""
     est.lat -= x[0]
@@ -439,6 +461,7 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
         x, P = update(P, np.zeros(lay.n), *per[1:]) if len(per[0]) else (np.zeros(lay.n), P)
         record(win0, 0, [0], x[None, :], P[None])
         _feedback(est, x, lay)
+        P = _turned(P, x)
         _clock_feedback(clk, t_clk, x, lay, float(t_imu[0]))
         if progress is not None:
             progress(1)  # the first epoch, where the filter starts
@@ -487,6 +510,7 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
             record(win, w0, stops, X, Ps)
             _move_on(est, win, model, s)
             _feedback(est, x, lay)
+            P = _turned(P, x)
             _clock_feedback(clk, t_clk, x, lay, float(t_imu[w1]))
             track = _corrected_track(win, x)
             if progress is not None:

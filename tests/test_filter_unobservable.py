@@ -1,0 +1,87 @@
+"""The reference filter takes no information along a direction the data cannot see.
+
+A turn theta of the body together with both IMU triads leaves every reading as it was: the
+gyros and accelerometers read (I + E) times the body's rate and specific force, and
+(I + E + [theta x]) (I - [theta x]) = I + E to first order.  Without a lever arm, an odometer
+or a magnetometer (which see the body and not the triads), GNSS cannot see it either.  In the
+filter's state, with the attitude error eps in the navigation frame and E's residual x_E = E -
+E_hat, it is v = (eps = T_b^n theta, x_Ea = x_Eg = -[theta x]).
+
+So the body's tilt can be known no better than its prior along v: for the tilt u^T x along body
+axis k (u picks eps . T_b^n e_k, and u^T v = 1 for theta = e_k), Cauchy-Schwarz gives
+var(u^T x) >= (u^T v)^2 / (v^T P^-1 v), and without information along v, v^T P^-1 v stays at
+most its prior's, 1 / sigma_tilt^2 + 2 / sigma_a^2 + 2 / sigma_g^2 (two off-diagonal elements
+of each E, -1 and +1).  A filter that turned its estimate at each feedback but left P in the
+old axes took the observed directions' information along v: on this drive its roll and pitch
+sigma fell from 3.5 to 1.9 mrad at the first turn, the true error did not, and over the whole
+car drive it was overconfident in attitude.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import imusim
+from imusim.analysis import filter as flt
+from imusim.nav import quaternion as quat
+
+ROOT = Path(__file__).resolve().parents[1]
+TILT_RAD = 5e-3
+MIS_RAD = 10e-3
+
+
+@functools.cache
+def _run():
+    p = copy.deepcopy(yaml.safe_load((ROOT / "trajectories" / "car.yaml").read_text()))
+    for key in ("odometer", "baro", "mag"):
+        p.pop(key, None)
+    p["gnss"]["lever_arm_m"] = [0.0, 0.0, 0.0]
+    # The ASM330LHH's data-sheet limits: +-5 % scale factor and 1 % cross-axis, as 3 sigma.
+    triad = {"scale_factor_ppm": 16667.0, "misalignment_mrad": MIS_RAD * 1e3}
+    p["imu"] = {"grade": "automotive", "accelerometer": dict(triad), "gyroscope": dict(triad)}
+    ds = imusim.simulate(p, seed=3, rate_hz=50, duration_s=150)
+    opts = flt.FilterOptions(initial_sigma={"tilt_rad": TILT_RAD})
+    return ds, flt.run_filter(ds, opts)
+
+
+def _body_sigma(ds, sol):
+    """1-sigma of the attitude error about the body's x and y axes (m, 2) [rad]."""
+    truth = ds.truth.set_index("t").loc[sol.t.to_numpy()]
+    C = quat.to_dcm(truth[["q_w", "q_x", "q_y", "q_z"]].to_numpy())
+    P = np.empty((len(sol), 3, 3))
+    for j, a in enumerate("ned"):
+        P[:, j, j] = sol[f"sigma_att_{a}"].to_numpy() ** 2
+    for a, b in (("n", "e"), ("n", "d"), ("e", "d")):
+        i, j = "ned".index(a), "ned".index(b)
+        P[:, i, j] = P[:, j, i] = sol[f"cov_att_{a}{b}"].to_numpy()
+    Pb = np.einsum("kji,kjl,klm->kim", C, P, C)
+    return np.sqrt(np.stack([Pb[:, 0, 0], Pb[:, 1, 1]], axis=1))
+
+
+def test_the_tilt_stays_above_its_unobservable_floor():
+    ds, sol = _run()
+    states = sol.attrs["states"]
+    assert {"E_a_xy", "E_a_yx", "E_g_xz", "E_g_zx"} <= set(states)  # v's elements are states
+    yaw = np.unwrap(ds.truth["yaw"].to_numpy())
+    assert np.ptp(yaw) > np.radians(80)  # the drive turns (its first junction at ~70 s)
+    floor = (1.0 / TILT_RAD**2 + 4.0 / MIS_RAD**2) ** -0.5  # 3.54 mrad
+    sigma = _body_sigma(ds, sol)
+    # 2 % below the floor allows rounding; the filter that kept P in the old axes fell to 53 %.
+    assert sigma.min() >= 0.98 * floor, (sigma.min(axis=0), floor)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_floor_is_not_met_by_luck_of_the_prior(axis):
+    """The bound is reached: the tilt is no worse known than the floor plus the observed
+    part (within 30 % of it after the first turn), so the test above is not trivially met by a
+    filter that learns nothing."""
+    ds, sol = _run()
+    floor = (1.0 / TILT_RAD**2 + 4.0 / MIS_RAD**2) ** -0.5
+    late = sol.t.to_numpy() > 100.0
+    assert _body_sigma(ds, sol)[late, axis].max() <= 1.3 * floor

@@ -14,7 +14,8 @@ most its prior's, 1 / sigma_tilt^2 + 2 / sigma_a^2 + 2 / sigma_g^2 (two off-diag
 of each E, -1 and +1).  A filter that turned its estimate at each feedback but left P in the
 old axes took the observed directions' information along v: on this drive its roll and pitch
 sigma fell from 3.5 to 1.9 mrad at the first turn, the true error did not, and over the whole
-car drive it was overconfident in attitude.
+car drive it was overconfident in attitude.  The carrying map itself is checked on its own
+below: it moves V onto the turned V' and leaves the directions orthogonal to V alone.
 """
 
 from __future__ import annotations
@@ -85,3 +86,57 @@ def test_the_floor_is_not_met_by_luck_of_the_prior(axis):
     floor = (1.0 / TILT_RAD**2 + 4.0 / MIS_RAD**2) ** -0.5
     late = sol.t.to_numpy() > 100.0
     assert _body_sigma(ds, sol)[late, axis].max() <= 1.3 * floor
+
+
+class _Layout:
+    """Only what null_directions and carried read: the 9 navigation states, then all nine
+    elements of E_a and of E_g."""
+
+    n = 27
+    Ea = Eg = tuple((i, j) for i in range(3) for j in range(3))
+
+    @staticmethod
+    def get(name):
+        return {"Ea": slice(9, 18), "Eg": slice(18, 27)}.get(name)
+
+
+def test_carried_moves_the_null_directions_and_nothing_else():
+    from imusim.analysis.filter.unobservable import carried, null_directions
+
+    q = quat.from_rotvec(np.array([0.02, -0.01, 1.2]))
+    x = np.zeros(_Layout.n)
+    x[6:9] = [3e-3, -2e-3, 8e-3]
+    V = null_directions(_Layout, quat.to_dcm(q))
+    turned = quat.multiply(quat.from_rotvec(-x[6:9]), q)  # the estimate after the feedback
+    V_new = null_directions(_Layout, quat.to_dcm(turned))
+    assert V.shape == (27, 3)
+    # Each null direction, as an error of its own, becomes the turned one ...
+    for k in range(3):
+        v, v_new = V[:, k], V_new[:, k]
+        np.testing.assert_allclose(carried(np.outer(v, v), x, _Layout, q), np.outer(v_new, v_new),
+                                   atol=1e-15)  # fmt: skip
+    # ... and an error Euclidean-orthogonal to them stays as it was.
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        u = rng.standard_normal(27)
+        u -= V @ np.linalg.solve(V.T @ V, V.T @ u)
+        np.testing.assert_allclose(carried(np.outer(u, u), x, _Layout, q), np.outer(u, u),
+                                   atol=1e-14)  # fmt: skip
+    # So a P without information along V has none along the turned V'.
+    A = rng.standard_normal((27, 27))
+    P = A @ A.T
+    info = np.diag(V.T @ np.linalg.solve(P, V))
+    info_new = np.diag(V_new.T @ np.linalg.solve(carried(P, x, _Layout, q), V_new))
+    np.testing.assert_allclose(info_new, info, rtol=1e-9)
+
+
+def test_carried_leaves_p_alone_without_the_null_directions():
+    from imusim.analysis.filter.unobservable import carried
+
+    class NoGyroMisalignment(_Layout):
+        Eg = ((0, 0), (1, 1), (2, 2))  # the gyros' scale factors only: no turn is unseen
+
+    P = np.diag(np.arange(1.0, 28.0))
+    x = np.zeros(27)
+    x[6:9] = [1e-3, 2e-3, 3e-3]
+    assert carried(P, x, NoGyroMisalignment, np.array([1.0, 0, 0, 0])) is P

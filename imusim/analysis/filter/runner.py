@@ -26,7 +26,8 @@ the next, and at each measurement epoch one stacked update with the innovation d
 (:func:`imusim.analysis.filter.measurements.update`).  This is the EKF linearized about the
 mechanized
 trajectory over at most one window; the solution written at an epoch is that trajectory
-corrected by x_hat.
+corrected by x_hat.  At the feedback P's unobservable directions are carried to the new
+estimate's (:func:`imusim.analysis.filter.unobservable.carried`).
 
 **Feedback** (closed loop) at the window's end: position and velocity minus their errors,
 T_b^n <- exp(-[eps x]) T_b^n, every sensor-error estimate plus its residual; x_hat is reset to
@@ -59,6 +60,7 @@ from .mechanize import Estimate, Window, g_hat, gm_bias, mechanize
 from .model import ATT, BA, BG, VEL, Discretized, ProcessModel, initial_covariance, state_layout
 from .output import Recorder
 from .params import FilterError, check_range, sensors_of
+from .unobservable import carried
 
 __all__ = ["DEFAULT_INITIAL_SIGMA", "FilterOptions", "run_filter"]
 
@@ -166,28 +168,6 @@ def _corrected(X, pt: Points):
     lon = quat.wrap_pi(pt.lon - X[:, 1])
     pos = np.stack([pt.lat - X[:, 0], lon, pt.alt - X[:, 2]], -1)
     return np.concatenate([pos, pt.v - X[:, VEL], qc], axis=-1)
-
-
-def _turned(P, x):
-    """P after the feedback of x: its attitude rows and columns turned as the estimate is,
-    by R(-x_att).
-
-    The attitude error is taken in the navigation frame about the estimate, eps with
-    T_hat = (I + [eps x]) T.  A turn theta of the body together with both triads (E_a and
-    E_g changed by -[theta x]) leaves every reading as it was; in the state it is the
-    direction (eps = T_hat theta, E residuals -[theta x]), which F and H at that T_hat leave
-    without information.  Fed back, T_hat turns by R(-x_att) and that direction with it: kept
-    in the old axes, P would hold the information of the observed directions along it, and the
-    filter would learn the tilt it cannot see (spurious information, overconfident in roll and
-    pitch over a long drive with both triads' misalignment as states).  For the directions the
-    data see, turning P by x_att's few milliradians changes it at second order."""
-    if not np.any(x[ATT]):
-        return P
-    R = quat.to_dcm(quat.from_rotvec(-x[ATT]))
-    P = P.copy()
-    P[ATT, :] = R @ P[ATT, :]
-    P[:, ATT] = P[:, ATT] @ R.T
-    return P
 
 
 def _feedback(est: Estimate, x, lay) -> None:
@@ -460,8 +440,8 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
         count(0, 0)
         x, P = update(P, np.zeros(lay.n), *per[1:]) if len(per[0]) else (np.zeros(lay.n), P)
         record(win0, 0, [0], x[None, :], P[None])
+        P = carried(P, x, lay, est.q)
         _feedback(est, x, lay)
-        P = _turned(P, x)
         _clock_feedback(clk, t_clk, x, lay, float(t_imu[0]))
         if progress is not None:
             progress(1)  # the first epoch, where the filter starts
@@ -509,8 +489,8 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
             count(w0, w1)
             record(win, w0, stops, X, Ps)
             _move_on(est, win, model, s)
+            P = carried(P, x, lay, est.q)
             _feedback(est, x, lay)
-            P = _turned(P, x)
             _clock_feedback(clk, t_clk, x, lay, float(t_imu[w1]))
             track = _corrected_track(win, x)
             if progress is not None:

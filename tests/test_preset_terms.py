@@ -198,9 +198,15 @@ def test_the_hg4930_chain_sums_its_1800_hz_samples():
 def test_the_automotive_preset_is_the_asm330lhh_data_sheet():
     # DocID031239 rev 4, table 3 (typical values as 1 sigma): ARW 0.21 deg/sqrt(h), bias
     # instability 3 deg/h (a flicker floor), zero-rate change 0.005 (deg/s)/degC, sensitivity
-    # change 70 ppm/degC; the accelerometer's 60 ug/sqrt(Hz), 0.1 mg/degC and 100 ppm/degC.
+    # change 70 ppm/degC; the accelerometer's 60 ug/sqrt(Hz), 0.1 mg/degC and 100 ppm/degC;
+    # for both, the sensitivity tolerance +-5 % (a limit, as 3 sigma) and cross-axis 1 %.
     imu = resolve_imu("automotive", None, None)
     g, a = imu.gyroscope, imu.accelerometer
+    for t in (g, a):
+        np.testing.assert_allclose(t.scale_factor, 0.05 / 3.0, rtol=1e-4)
+        off = np.asarray(t.misalignment)
+        np.testing.assert_allclose(off[~np.eye(3, dtype=bool)], 0.01, rtol=1e-12)
+        assert not np.diag(off).any()
     np.testing.assert_allclose(g.white_noise, 0.21 * DPS / 60.0, rtol=1e-12)
     np.testing.assert_allclose(a.white_noise, 60e-6 * G0, rtol=1e-12)
     np.testing.assert_allclose(g.extra["bias_tempco"], 0.005 * DPS, rtol=1e-12)

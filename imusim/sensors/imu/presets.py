@@ -101,10 +101,10 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "bias_instability_ug": 40.0,
                 "bias_instability_tau_s": 100.0,
                 "turn_on_bias_mg": 10.0,
-                # Assumed: the data sheet's +-5 % (as 3 sigma) and 1 % cross-axis leave the
-                # reference filter overconfident over the whole car drive (docs/imu-errors.md).
-                "scale_factor_ppm": 3000.0,
-                "misalignment_mrad": 2.0,
+                # The sensitivity tolerance, +-5 % at component level, as 3 sigma, and the
+                # cross-axis sensitivity, 1 % typical, as 1 sigma (10 mrad).
+                "scale_factor_ppm": 16667.0,
+                "misalignment_mrad": 10.0,
                 "range_g": 8.0,
                 "bias_tempco_mg_per_c": 0.1,
                 "scale_factor_tempco_ppm_per_c": 100.0,
@@ -115,8 +115,8 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "flicker_tau_min_s": 1.0,
                 "flicker_tau_max_s": 10000.0,
                 "turn_on_bias_dps": 0.3,
-                "scale_factor_ppm": 3000.0,
-                "misalignment_mrad": 2.0,
+                "scale_factor_ppm": 16667.0,
+                "misalignment_mrad": 10.0,
                 "range_dps": 250.0,
                 "bias_tempco_dps_per_c": 0.005,
                 "scale_factor_tempco_ppm_per_c": 70.0,

@@ -23,21 +23,19 @@ def null_directions(lay, C):
     triads' misalignment states can follow: (eps = C e_k, E_a and E_g residuals -[e_k x]),
     as the columns of V (n, m), m <= 3 (C: T_b^n of the estimate)."""
     cols = []
+    triads = [(lay.get(name), {e: c for c, e in enumerate(elems)})
+              for name, elems in (("Ea", lay.Ea), ("Eg", lay.Eg))]  # fmt: skip
     for k in range(3):
         S = -es.skew(np.eye(3)[k])
+        need = list(zip(*np.nonzero(S), strict=True))
+        if not all(block is not None and set(need) <= have.keys() for block, have in triads):
+            continue
         v = np.zeros(lay.n)
         v[ATT] = C[:, k]
-        whole = True
-        for name, elems in (("Ea", lay.Ea), ("Eg", lay.Eg)):
-            need = {(i, j) for i in range(3) for j in range(3) if S[i, j]}
-            have = {e: c for c, e in enumerate(elems)}
-            if not need <= have.keys():
-                whole = False
-                break
+        for block, have in triads:
             for e in need:
-                v[lay.get(name).start + have[e]] = S[e]
-        if whole:
-            cols.append(v)
+                v[block.start + have[e]] = S[e]
+        cols.append(v)
     return np.stack(cols, axis=1) if cols else np.zeros((lay.n, 0))
 
 

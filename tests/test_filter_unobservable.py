@@ -35,6 +35,8 @@ from imusim.nav import quaternion as quat
 ROOT = Path(__file__).resolve().parents[1]
 TILT_RAD = 5e-3
 MIS_RAD = 10e-3
+#: 1 / sqrt(v^T P0^-1 v), the tilt's floor (module docstring): 3.54 mrad.
+FLOOR_RAD = (1.0 / TILT_RAD**2 + 4.0 / MIS_RAD**2) ** -0.5
 
 
 @functools.cache
@@ -43,7 +45,8 @@ def _run():
     for key in ("odometer", "baro", "mag"):
         p.pop(key, None)
     p["gnss"]["lever_arm_m"] = [0.0, 0.0, 0.0]
-    # The ASM330LHH's data-sheet limits: +-5 % scale factor and 1 % cross-axis, as 3 sigma.
+    # The ASM330LHH's data sheet (the automotive preset's, written out so that the test does
+    # not move with it): +-5 % scale factor as 3 sigma, 1 % cross-axis as 1 sigma.
     triad = {"scale_factor_ppm": 16667.0, "misalignment_mrad": MIS_RAD * 1e3}
     p["imu"] = {"grade": "automotive", "accelerometer": dict(triad), "gyroscope": dict(triad)}
     ds = imusim.simulate(p, seed=3, rate_hz=50, duration_s=150)
@@ -71,10 +74,9 @@ def test_the_tilt_stays_above_its_unobservable_floor():
     assert {"E_a_xy", "E_a_yx", "E_g_xz", "E_g_zx"} <= set(states)  # v's elements are states
     yaw = np.unwrap(ds.truth["yaw"].to_numpy())
     assert np.ptp(yaw) > np.radians(80)  # the drive turns (its first junction at ~70 s)
-    floor = (1.0 / TILT_RAD**2 + 4.0 / MIS_RAD**2) ** -0.5  # 3.54 mrad
     sigma = _body_sigma(ds, sol)
     # 2 % below the floor allows rounding; the filter that kept P in the old axes fell to 53 %.
-    assert sigma.min() >= 0.98 * floor, (sigma.min(axis=0), floor)
+    assert sigma.min() >= 0.98 * FLOOR_RAD, (sigma.min(axis=0), FLOOR_RAD)
 
 
 @pytest.mark.parametrize("axis", [0, 1])
@@ -83,9 +85,8 @@ def test_the_floor_is_not_met_by_luck_of_the_prior(axis):
     part (within 30 % of it after the first turn), so the test above is not trivially met by a
     filter that learns nothing."""
     ds, sol = _run()
-    floor = (1.0 / TILT_RAD**2 + 4.0 / MIS_RAD**2) ** -0.5
     late = sol.t.to_numpy() > 100.0
-    assert _body_sigma(ds, sol)[late, axis].max() <= 1.3 * floor
+    assert _body_sigma(ds, sol)[late, axis].max() <= 1.3 * FLOOR_RAD
 
 
 class _Layout:
@@ -122,7 +123,7 @@ def test_carried_moves_the_null_directions_and_nothing_else():
         u -= V @ np.linalg.solve(V.T @ V, V.T @ u)
         np.testing.assert_allclose(carried(np.outer(u, u), x, _Layout, q), np.outer(u, u),
                                    atol=1e-14)  # fmt: skip
-    # So a P without information along V has none along the turned V'.
+    # So whatever P holds along V, it holds along the turned V' after: no information moves in.
     A = rng.standard_normal((27, 27))
     P = A @ A.T
     info = np.diag(V.T @ np.linalg.solve(P, V))

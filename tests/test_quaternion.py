@@ -17,8 +17,20 @@ def test_euler_round_trip_and_scipy(yaw, pitch, roll):
     ref = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat(scalar_first=True)
     assert min(np.abs(q[0] - ref).max(), np.abs(q[0] + ref).max()) < 1e-15
     back = quat.from_euler(*quat.to_euler(q))
-    # near the lock yaw and roll are ill-conditioned (1 / cos(pitch)), the rotation much less
-    assert quat.angle_between(q, back)[0] < 1e-13
+    # near the lock yaw and roll are ill-conditioned (1 / cos(pitch)), the rotation is not
+    assert quat.angle_between(q, back)[0] < 1e-14
+
+
+@settings(max_examples=200, deadline=None)
+@given(yaw=angles, roll=angles, off=st.floats(0.0, 0.3), sign=st.sampled_from([-1.0, 1.0]))
+def test_euler_round_trip_near_the_lock(yaw, roll, off, sign):
+    """Within 0.3 rad of pitch +-90 deg (cos(pitch) from 0 to 0.3, the branch and its edge),
+    to 1e-14 however close to the lock: with yaw and roll from atan2 of elements of order
+    cos(pitch), the error would grow as eps / cos(pitch) (2e-13 at 89.97 deg)."""
+    pitch = sign * (np.pi / 2 - off)
+    q = quat.from_euler(np.array([yaw]), np.array([pitch]), np.array([roll]))
+    back = quat.from_euler(*quat.to_euler(q))
+    assert quat.angle_between(q, back)[0] < 1e-14
 
 
 def test_gimbal_lock_keeps_the_rotation():

@@ -160,23 +160,31 @@ def to_euler(q):
     """z-y-x Euler angles (yaw, pitch, roll) [rad] of q_b^n; yaw wrapped to (-pi, pi].
 
     At pitch = +-90 deg (gimbal lock) yaw and roll are not separable; the whole rotation is
-    then put into yaw and roll is 0.
+    then put into yaw and roll is 0.  Near it each of them is ill-conditioned (1 / cos(pitch)),
+    but sign(pitch) roll - yaw is not: it is taken from the elements that stay of order one,
+    so that the angles give back the rotation to rounding however close to the lock.
     """
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     s = 2.0 * (w * y - x * z)  # -C_31 = sin(pitch)
     c11 = 1.0 - 2.0 * (y * y + z * z)
     c21 = 2.0 * (w * z + x * y)
+    cos_pitch = np.hypot(c11, c21)
     # atan2 of sin and cos keeps full precision near +-90 deg, where arcsin loses half the digits.
-    pitch = np.arctan2(s, np.hypot(c11, c21))
+    pitch = np.arctan2(s, cos_pitch)
     yaw = np.arctan2(c21, c11)
     roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    lock = np.hypot(c11, c21) < 1e-12
-    if np.any(lock):
-        sign = np.sign(s[lock])
-        yaw = yaw.copy()
-        roll = roll.copy()
-        yaw[lock] = -2.0 * sign * np.arctan2(x[lock], w[lock])
-        roll[lock] = 0.0
+    near = cos_pitch < 0.25
+    if np.any(near):
+        yaw, roll = yaw.copy(), roll.copy()
+        w, x, y, z, sign = w[near], x[near], y[near], z[near], np.sign(s[near])
+        # With sign = sign(sin(pitch)) and d = sign roll - yaw: C_12 - sign C_23 =
+        # (1 + |sin|) sin(d) and C_22 + sign C_13 = (1 + |sin|) cos(d), exactly.
+        c12, c23 = 2.0 * (x * y - w * z), 2.0 * (y * z - w * x)
+        c22, c13 = 1.0 - 2.0 * (x * x + z * z), 2.0 * (x * z + w * y)
+        d = np.arctan2(c12 - sign * c23, c22 + sign * c13)
+        lock = cos_pitch[near] < 1e-12
+        roll[near] = np.where(lock, 0.0, roll[near])
+        yaw[near] = sign * roll[near] - d
     return wrap_pi(yaw), pitch, roll
 
 

@@ -140,29 +140,33 @@ def _views(buffer, n: int) -> dict:
 
 
 class _Slots:
-    """Shared memory for the windows in flight; a slot is free again when its arrays are gone."""
+    """Shared memory for the windows in flight; a slot is free again when its arrays are gone.
+
+    Only the main thread takes slots and makes their views; a slot in use holds a weak
+    reference to its views' base array, which any thread (a writer's) may drop.  No callback
+    runs when it goes: Python would run a signal handler inside such a callback too, and drop
+    the exception it raises (:class:`imusim.core.interrupt.SignalGuard`).
+    """
+
+    _COMPUTING = staticmethod(lambda: True)  # taken, its views not made yet
 
     def __init__(self, count: int, epochs: int) -> None:
         # Anonymous shared mappings: inherited by the forked workers, gone with the last view.
         self.buffers = [mmap.mmap(-1, len(COLUMNS) * epochs * 8) for _ in range(count)]
-        # A deque's append and popleft are atomic: slots come back from whichever thread drops
-        # the last view (a writer's), or from a garbage collection, without a lock to deadlock.
-        self._free = deque(range(count))
+        self._use: list = [None] * count  # None, _COMPUTING, or a weak reference to the base
 
     def take(self) -> int | None:
-        try:
-            return self._free.popleft()
-        except IndexError:
-            return None
-
-    def give_back(self, slot: int) -> None:
-        self._free.append(slot)
+        for slot, use in enumerate(self._use):
+            if use is None or use() is None:
+                self._use[slot] = self._COMPUTING
+                return slot
+        return None
 
     def columns(self, slot: int, n: int) -> dict:
         cols = _views(self.buffers[slot], n)
         # Every view shares one base array: when the last view goes, the base goes, and the
         # slot can take another window.
-        weakref.finalize(cols[COLUMNS[0]].base, self.give_back, slot).atexit = False
+        self._use[slot] = weakref.ref(cols[COLUMNS[0]].base)
         return cols
 
 

@@ -238,3 +238,56 @@ def test_python_m_imusim_is_the_command_line():
     )
     assert r.returncode == 0, r.stderr
     assert "version" in r.stdout
+
+
+DROPPED = """
+import os, signal, sys, weakref
+
+import numpy as np
+
+from imusim.dataset import read as dataset
+from imusim.core.interrupt import handle_signals
+
+
+def in_a_callback():
+    # SIGTERM to itself; its handler runs within this callback's loop, and Python prints and
+    # drops the exception it raises (as for one that lands in a __del__ or a collection).
+    os.kill(os.getpid(), signal.SIGTERM)
+    for _ in range(200000):
+        pass
+
+
+class Lost:
+    pass
+
+
+def chunks():
+    for k in range(200):
+        if k == 3:
+            lost = Lost()
+            weakref.finalize(lost, in_a_callback)
+            del lost
+        t = np.arange(1000.0) + 1000.0 * k
+        yield {"imu": {"t": t, **{c: np.zeros(1000) for c in dataset.IMU_COLUMNS if c != "t"}}}
+
+
+handle_signals()
+dataset.write_dataset(sys.argv[1], chunks(), {"profile": {"imu_rate_hz": 1.0}})
+print("written", flush=True)
+"""
+
+
+def test_a_signal_whose_exception_was_dropped_still_stops_the_write(tmp_path):
+    """A handler's exception raised where Python drops it (a weakref callback here) is raised
+    again at the writer's next chunk: the write stops, exit 128 + SIGTERM, nothing left."""
+    r = subprocess.run(
+        [sys.executable, "-c", DROPPED, str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+        start_new_session=True,
+        preexec_fn=default_signals,
+    )
+    assert "Exception ignored" in r.stderr, r.stderr  # the case under test did happen
+    assert r.returncode == 128 + signal.SIGTERM, (r.returncode, r.stderr)
+    assert list(tmp_path.iterdir()) == []

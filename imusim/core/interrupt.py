@@ -206,11 +206,18 @@ class SignalGuard:
     disposition, when the guard is left. Signals arriving after the first, or while held, are
     recorded; those the first did not already stand for are delivered when the hold ends or the
     guard is left. Outside the main thread the guard does nothing.
+
+    Python runs a signal handler in whatever code the main thread is executing, and an
+    exception raised in a weakref callback, a ``__del__`` or a garbage collection is printed and
+    dropped: the first signal's exception can be lost that way, and the work would go on with
+    every later signal deferred. A loop over the guarded work calls :meth:`check` at each step,
+    which raises the first signal's exception again if it was lost.
     """
 
     def __init__(self) -> None:
         self._previous: dict[int, Any] = {}
         self._raised: int | None = None
+        self._first: BaseException | None = None  # the exception the first signal raised
         self._redeliver: int | None = None
         self._pending: list[int] = []
         self._held = 0
@@ -244,6 +251,12 @@ class SignalGuard:
                 # now that the cleanup is done, as the restored disposition says.
                 _deliver_as_before(s, self._previous[s], None)
 
+    def check(self) -> None:
+        """Raise the first signal's exception again: its handler ran, but the exception did not
+        get here (a weakref callback or a ``__del__`` it was raised in dropped it)."""
+        if self._active and not self._held and self._first is not None:
+            raise self._first.with_traceback(None)
+
     @contextlib.contextmanager
     def hold(self) -> Iterator[None]:
         """Defer every signal while the block runs; the first one is acted on at its end.
@@ -270,11 +283,12 @@ class SignalGuard:
         if callable(previous):
             try:
                 previous(signum, frame)
-            except BaseException:
-                self._raised = signum
+            except BaseException as exc:
+                self._raised, self._first = signum, exc
                 raise
             return
         # SIG_DFL would end the process here and now, leaving the partial state behind:
         # unwind first, end the process when the guard is left.
         self._raised = self._redeliver = signum
-        raise Interrupted(signum)
+        self._first = Interrupted(signum)
+        raise self._first

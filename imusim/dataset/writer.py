@@ -220,6 +220,7 @@ def write_dataset(
                 except OSError as exc:
                     raise write_error(exc, target, "creating its folder") from exc
             for chunk in chunks:
+                guard.check()  # a signal whose exception was dropped on its way here
                 if not isinstance(chunk, Mapping):
                     raise TypeError(
                         f"each chunk must be a dict of tables, got {type(chunk).__name__}"

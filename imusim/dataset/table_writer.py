@@ -355,10 +355,19 @@ class _TableWriter:
 
     def _writer_options(self) -> dict[str, Any]:
         options = dict(self.options)
-        if options.pop("byte_stream_split", False):
-            # Floats only: BYTE_STREAM_SPLIT has no meaning for the bit-packed bools.
-            floats = [f.name for f in self.schema if pa.types.is_floating(f.type)]
-            options["use_byte_stream_split"] = floats or False
+        # Every column's encoding named, not left to pyarrow's default, which changes between
+        # releases (pyarrow 27 writes booleans RLE, 26 PLAIN): the same files from any version.
+        # BYTE_STREAM_SPLIT for the floats where asked; booleans PLAIN, which every reader
+        # knows.
+        split = options.pop("byte_stream_split", False)
+        encoding = {}
+        for f in self.schema:
+            if pa.types.is_boolean(f.type):
+                encoding[f.name] = "PLAIN"
+            elif split and pa.types.is_floating(f.type):
+                encoding[f.name] = "BYTE_STREAM_SPLIT"
+        if encoding:
+            options["column_encoding"] = encoding
         return options
 
     def _table(self, columns: Mapping[str, Any]) -> pa.Table:

@@ -97,13 +97,15 @@ DRAWN_ROWS = 24
 HANG_GUARD_S = 600
 
 #: The shipped runs: label, profile, IMU grade (None: the profile's), seed.  car.yaml carries an
-#: automotive IMU; "ideal" gives the error-free car of the original record.
+#: automotive IMU ("car_automotive", as shipped); "ideal" gives the error-free car of the
+#: original record.
 RUNS = [
     ("car", "car", "ideal", 0),
     ("aircraft", "aircraft", None, 0),
     ("calibration", "calibration", None, 0),
     ("static", "static", None, 0),
     ("drive_1h", "drive_1h", None, 0),
+    ("car_automotive", "car", None, 7),
     ("car_consumer", "car", "consumer", 7),
     ("calibration_consumer", "calibration", "consumer", 7),
     ("car_tactical", "car", "tactical", 7),

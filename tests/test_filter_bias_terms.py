@@ -121,6 +121,19 @@ def _base(seed):
     return imusim.simulate(copy.deepcopy(_car()), seed=seed, rate_hz=RATE_HZ, duration_s=60.0)
 
 
+@functools.cache
+def _turning(seed):
+    """The car of :func:`_base` on 56 s of turns both ways at 18 deg/s (its first minute has
+    none)."""
+    p = copy.deepcopy(_car())
+    p["initial"]["speed_mps"] = 10.0
+    turn = lambda deg: {"turn": {"angle_deg": deg, "rate_dps": 18}}  # noqa: E731
+    straight = {"straight": {"duration_s": 8}}
+    p["segments"] = [straight, turn(90), straight, turn(-180), straight, turn(90), straight]
+    p["gnss"].pop("outages", None)  # they lie beyond these 56 s
+    return imusim.simulate(p, seed=seed, rate_hz=RATE_HZ)
+
+
 def _add_to(ds, rate_col, inc_col, values):
     """A copy of the dataset with an error (n, 3) added to the rate samples and its trapezoid
     to the increments."""
@@ -240,11 +253,54 @@ def test_responses_to_the_specific_force_squared_are_state_blocks(monkeypatch):
         )  # fmt: skip
 
 
+def test_gyro_nonlinearity_is_a_state_block(monkeypatch):
+    """K2g_i w_i^2 at its 1-sigma, one way and the other, added by the test: modelled, the
+    attitude NEES stays near 3; left out, the yaw gyro's 0.02 / (rad/s) on the drive's turns
+    (0.31 rad/s: 400 deg/h) makes it far overconfident."""
+    k2g = np.array([0.0, 0.0, 2e-2])  # 1 / (rad/s)
+    runs = []
+    for seed, sign in ((3, 1.0), (4, -1.0)):
+        w = _turning(seed).imu[["w_x", "w_y", "w_z"]].to_numpy()
+        runs.append(_add_to(_turning(seed), "w", "dtheta", w**2 * (sign * k2g)))
+    unmodelled = [_nees(ds)[0]["att"] for ds in runs]
+    base = imu_pkg.resolve_imu("tactical", None, None)
+    _with(monkeypatch, gyroscope={"extra": {**base.gyroscope.extra, "nonlinearity": tuple(k2g)}})
+    scored = [_nees(ds) for ds in runs]
+    modelled = [nees["att"] for nees, _ in scored]
+    assert [n for n in scored[0][1].attrs["states"] if n.startswith("K2_g_")] == ["K2_g_z"]
+    assert all(1.0 < a < 6.0 for a in modelled), modelled
+    assert all(u > 3 * m for u, m in zip(unmodelled, modelled, strict=True)), (unmodelled, modelled)
+
+
+def test_gyro_scale_factor_g_sensitivity_is_a_state_block(monkeypatch):
+    """w_i S_ij f_j with S_zy at its 1-sigma, one way and the other: in the turns the yaw rate
+    times the lateral force (v w^2, one sign both ways: 0.31 rad/s x 3.1 m/s^2) is 2e-3 rad/s.
+    Modelled, the attitude NEES stays near 3; left out, far overconfident. (S_zz on gravity
+    would look like a scale factor, which the states of E_g take.)"""
+    S = np.zeros((3, 3))
+    S[2, 1] = 2e-3  # 1 / (m/s^2)
+    runs = []
+    for seed, sign in ((3, 1.0), (4, -1.0)):
+        ds = _turning(seed)
+        w = ds.imu[["w_x", "w_y", "w_z"]].to_numpy()
+        f = ds.imu[["f_x", "f_y", "f_z"]].to_numpy()
+        runs.append(_add_to(ds, "w", "dtheta", w * (f @ (sign * S).T)))
+    unmodelled = [_nees(ds)[0]["att"] for ds in runs]
+    base = imu_pkg.resolve_imu("tactical", None, None)
+    more = {"scale_factor_g_sensitivity": tuple(map(tuple, S))}
+    _with(monkeypatch, gyroscope={"extra": {**base.gyroscope.extra, **more}})
+    scored = [_nees(ds) for ds in runs]
+    modelled = [nees["att"] for nees, _ in scored]
+    assert [n for n in scored[0][1].attrs["states"] if n.startswith("S_g_")] == ["S_g_zy"]
+    assert all(1.0 < a < 6.0 for a in modelled), modelled
+    assert all(u > 3 * m for u, m in zip(unmodelled, modelled, strict=True)), (unmodelled, modelled)
+
+
 def test_compensation_inverts_the_acceleration_effects_exactly():
     """The part's chain, f_out = (I + E_a)(f + K2 f^2) + b_a and w_out = (I + E_g)(w + G f +
-    G2 f^2) + b_g (docs/imu-physics.md), written out here on random samples: with every term
-    known the filter's compensation gives back f and w to rounding, and the increments less
-    the trapezoid of the non-linear terms."""
+    G2 f^2 + K2g w^2 + w S f) + b_g (docs/imu-physics.md), written out here on random samples: with
+    every term known the filter's compensation gives back f and w to rounding, and the
+    increments less the trapezoid of the non-linear terms."""
     from imusim.analysis.filter.mechanize import Estimate, _compensated
 
     rng = np.random.default_rng(7)
@@ -254,8 +310,9 @@ def test_compensation_inverts_the_acceleration_effects_exactly():
     Ea, Eg = rng.normal(0, 1e-2, (3, 3)), rng.normal(0, 1e-2, (3, 3))
     k2, G, G2 = rng.normal(0, 3e-3, 3), rng.normal(0, 1e-3, (3, 3)), rng.normal(0, 1e-4, (3, 3))
     ba, bg = rng.normal(0, 0.1, 3), rng.normal(0, 0.01, 3)
+    k2g, S = rng.normal(0, 1e-2, 3), rng.normal(0, 1e-3, (3, 3))
     f_s = f + k2 * f**2
-    w_s = w + f @ G.T + f**2 @ G2.T
+    w_s = w + f @ G.T + f**2 @ G2.T + k2g * w**2 + w * (f @ S.T)
     trap = lambda x: 0.5 * dt * (x[1:] + x[:-1])  # noqa: E731
     imu = {
         "t": dt * np.arange(n),
@@ -265,7 +322,8 @@ def test_compensation_inverts_the_acceleration_effects_exactly():
         "dtheta": np.vstack([np.zeros(3), (trap(w_s) @ (np.eye(3) + Eg).T) + bg * dt]),
     }
     est = Estimate(lat=0.0, lon=0.0, alt=0.0, v=np.zeros(3), q=np.array([1.0, 0, 0, 0]),
-                   ba_on=ba, bg_on=bg, Ea=Ea, Eg=Eg, Gg=G, Na=np.diag(k2), Ng=G2)  # fmt: skip
+                   ba_on=ba, bg_on=bg, Ea=Ea, Eg=Eg, Gg=G, Na=np.diag(k2), Ng=G2,
+                   Nw=np.diag(k2g), Sg=S)  # fmt: skip
     inf = np.full(3, np.inf)
     none = (np.zeros((0, 3)), np.zeros((0, 3)))
     w_c, dth_c, f_c, dv_c = _compensated(est, imu, 0, n - 1, inf, inf, none)

@@ -1,5 +1,5 @@
 """Acceleration effects of the IMU (imusim.sensors.imu.acceleration): gyro g- and g^2-sensitivity,
-accelerometer nonlinearity, asymmetry and cross-axis coupling.
+accelerometer nonlinearity, asymmetry and cross-axis coupling; and the gyros' nonlinearity.
 
 The expected values are derived here, independently of the code: the specific force of a body
 at rest from its roll and pitch (f^b = -C_n^b g^n with constant gravity, so no gravity model is
@@ -149,7 +149,71 @@ def test_g2_sensitivity_rectifies_vibration(chain):
     assert abs(err.mean() - want) <= 1e-3 * want, (err.mean(), want)
 
 
+@pytest.mark.parametrize("chain", [False, True])
+def test_gyro_nonlinearity_acts_on_the_rate_squared(chain):
+    """An angular vibration of amplitude W about x: the gyro adds K2g w_x^2 at every sample,
+    K2g = value x 1e-6 / (deg/s) (ppm of the rate per deg/s); through a filter far below the
+    tone the mean of it, K2g (W^2 / 2 + w_e^2), is what passes (w_e the earth rate's x part)."""
+    W_dps, k2_ppm = 20.0, 300.0
+    k2 = k2_ppm * 1e-6 / math.radians(1.0)  # 1 / (rad/s)
+    gyro = {"nonlinearity_ppm_per_dps": [k2_ppm, 0.0, 0.0], "static_errors": "fixed"}
+    imu = {"gyroscope": gyro}
+    f_hz = 300.0 if chain else 7.0
+    if chain:
+        imu["sampling"] = {"odr_hz": 6000, "bandwidth_hz": 50.0, "order": 2}
+    vib = {"ramp_s": 0.0, "tones": [{"frequency_hz": f_hz, "rate_dps": [W_dps, 0, 0]}]}
+    ds = pipeline.simulate(static(rate_hz=600, duration_s=0.5, imu=imu, vibration=vib))
+    w = ds.truth["w_x"].to_numpy()
+    err = ds.imu["w_x"].to_numpy() - w
+    if not chain:
+        np.testing.assert_allclose(err, k2 * w**2, rtol=1e-9, atol=1e-18)
+        dth = ds.imu["dtheta_x"].to_numpy() - ds.truth["dtheta_x"].to_numpy()
+        np.testing.assert_allclose(dth[1:], 0.5 / 600 * k2 * (w[1:] ** 2 + w[:-1] ** 2), rtol=1e-7)
+        return
+    keep = ds.truth["t"].to_numpy() >= 0.1  # after the filter's transient; whole periods
+    w_e = 7.292115e-5 * math.cos(math.radians(45.0)) * math.cos(math.radians(20.0))
+    want = k2 * (math.radians(W_dps) ** 2 / 2 + w_e**2)
+    got = err[keep][:-1].mean()
+    assert abs(got - want) <= 1e-3 * want, (got, want)
+
+
+def test_gyro_scale_factor_g_sensitivity_on_a_turn():
+    """A car turning at 15 deg/s: the gyros' scale factor grows by S f, w_i += w_i sum_j S_ij
+    f_j, S = value x 1e-6 / g (ppm per g); the z gyro's error is then w_z (S_zy f_y + S_zz f_z),
+    its lateral part of one sign in either turn (f_y w_z = v w_z^2)."""
+    S_ppm = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 400.0, 100.0]]
+    gyro = {"scale_factor_g_sensitivity_ppm_per_g": S_ppm, "static_errors": "fixed"}
+    prof = {
+        "vehicle": "car",
+        "imu_rate_hz": 50,
+        "constant_gravity_mps2": G,
+        "initial": {"lat_deg": 52.0, "lon_deg": 4.0, "alt_m": 10.0, "speed_mps": 10.0},
+        "segments": [
+            {"turn": {"angle_deg": 90, "rate_dps": 15}},
+            {"turn": {"angle_deg": -90, "rate_dps": 15}},
+        ],  # fmt: skip
+        "imu": {"gyroscope": gyro},
+    }
+    ds = pipeline.simulate(prof)
+    w, f = ds.truth["w_z"].to_numpy(), ds.truth[["f_y", "f_z"]].to_numpy()
+    want = w * (400.0 * f[:, 0] + 100.0 * f[:, 1]) * 1e-6 / G0
+    err = ds.imu["w_z"].to_numpy() - w
+    np.testing.assert_allclose(err, want, rtol=1e-9, atol=1e-18)
+    for c in ("w_x", "w_y"):
+        assert np.array_equal(ds.imu[c], ds.truth[c]), c
+    turning = np.abs(w) > 0.2  # both turns: the lateral part is positive in each
+    assert np.all(w[turning] * f[turning, 0] > 0)
+
+
 BAD = {
+    "negative_scale_factor_g_sensitivity": (
+        {"gyroscope": {"scale_factor_g_sensitivity_ppm_per_g": -3.0}},
+        ["imu.gyroscope.scale_factor_g_sensitivity_ppm_per_g", ">= 0"],
+    ),
+    "negative_gyro_nonlinearity": (
+        {"gyroscope": {"nonlinearity_ppm_per_dps": [1.0, -2.0, 0.0]}},
+        ["imu.gyroscope.nonlinearity_ppm_per_dps", ">= 0"],
+    ),
     "negative_g_sensitivity": (
         {"gyroscope": {"g_sensitivity_deg_per_h_per_g": [[1, -2, 0], [0, 1, 0], [0, 0, 1]]}},
         ["imu.gyroscope.g_sensitivity_deg_per_h_per_g", ">= 0", "static_errors: fixed"],
@@ -177,10 +241,15 @@ def test_bad_acceleration_keys_exit_2_with_one_paragraph(tmp_path, case):
 
 def test_the_data_do_not_depend_on_the_window_size():
     imu = {
-        "gyroscope": {"g_sensitivity_deg_per_h_per_g": 5.0, "g2_sensitivity_deg_per_h_per_g2": 9.0},
+        "gyroscope": {
+            "g_sensitivity_deg_per_h_per_g": 5.0,
+            "g2_sensitivity_deg_per_h_per_g2": 9.0,
+            "nonlinearity_ppm_per_dps": 40.0,
+        },
         "accelerometer": {"nonlinearity_ug_per_g2": 30.0, "asymmetry_ppm": 50.0},
     }
-    vib = {"ramp_s": 0.0, "tones": [{"frequency_hz": 40.0, "accel_mps2": [1.0, 0.5, 2.0]}]}
+    vib = {"ramp_s": 0.0, "tones": [{"frequency_hz": 40.0, "accel_mps2": [1.0, 0.5, 2.0],
+                                     "rate_dps": [3.0, 1.0, 2.0]}]}  # fmt: skip
     prof = static(rate_hz=400, duration_s=0.5, imu=imu, vibration=vib)
     runs = []
     for chunk in (201, 13, 7):

@@ -181,3 +181,127 @@ def test_each_triad_may_have_its_own_filter():
         assert abs(got / ideal - want) <= 1e-6, (col, got / ideal, want)
     entry = ds.manifest["sensors"]["ImuErrors"]["physics"]["sampling"]
     assert entry["gyroscope"]["filter"] == "sinc" and entry["accelerometer"]["bandwidth_hz"] == 100
+
+
+def automotive(rate_hz, duration_s=0.6):
+    """The ASM330LHH's own chain (``sampling: grade``), its other terms off; a tone on both."""
+    d = profile(rate_hz, "grade", duration_s)
+    d["imu"] = {"grade": "automotive", "sampling": "grade", **IDEAL_TRIADS}
+    return d
+
+
+#: The automotive preset's error terms switched off, so that only the chain acts.
+IDEAL_TRIADS = {
+    s: {
+        "noise_density_ug_per_sqrt_hz" if s == "accelerometer" else "arw_deg_per_sqrt_h": 0.0,
+        "static_errors": "fixed",
+        **{
+            k: 0.0
+            for k in (
+                "turn_on_bias_mg" if s == "accelerometer" else "turn_on_bias_dps",
+                "scale_factor_ppm",
+                "misalignment_mrad",
+            )
+        },
+        **(
+            {"bias_instability_ug": 0.0}
+            if s == "accelerometer"
+            else {"flicker_bias_instability_deg_per_h": 0.0}
+        ),
+    }
+    for s in ("accelerometer", "gyroscope")
+}
+
+
+@pytest.mark.parametrize(
+    "rate, gyro_bw, tone_hz",
+    [(104.0, 33.0, 60.0), (26.0, 8.3, 20.0), (833.0, 267.0, 600.0)],
+)
+def test_asm330lhh_filters_by_its_output_rate(rate, gyro_bw, tone_hz):
+    """At each output rate the part's own bandwidths (data sheet tables 16 and 58: gyro LPF2,
+    accelerometer LPF1 at rate / 2) at its internal rate M x rate, M the nearest whole number
+    to 6667 / rate: a tone above the output Nyquist appears at its alias with |H(f)|."""
+    fs = round(6667.0 / rate) * rate
+    prof = automotive(rate, duration_s=max(0.6, 40.0 / rate))
+    prof["vibration"]["tones"] = [
+        {"frequency_hz": tone_hz, "accel_mps2": [0, 0, A], "rate_dps": [1.0, 0, 0]}
+    ]
+    ds = pipeline.simulate(prof)
+    sampling = ds.manifest["sensors"]["ImuErrors"]["physics"]["sampling"]
+    assert sampling["internal_rate_hz"] == fs
+    alias = abs(tone_hz - round(tone_hz / rate) * rate)
+    t = ds.truth["t"].to_numpy()
+    keep = t >= 20.0 / rate  # the filters' transients have decayed
+    for col, bw in (("f_z", rate / 2), ("w_x", gyro_bw)):
+        b, a = butterworth_from_prototype(2, bw, fs)
+        _, h = scipy.signal.freqz(b, a, worN=[tone_hz], fs=fs)
+        # The truth's tone, sampled at the output rate, has the same alias.
+        ideal = amplitude(t[keep], ds.truth[col].to_numpy()[keep], alias)
+        got = amplitude(t[keep], ds.imu[col].to_numpy()[keep], alias)
+        assert abs(got / ideal - abs(h[0])) <= 1e-6, (col, got / ideal, abs(h[0]))
+
+
+def test_asm330lhh_at_its_top_rate_passes_the_samples():
+    """At 6667 Hz the part's filters sit at its internal Nyquist frequency: M = 1, no filter."""
+    ds = pipeline.simulate(automotive(6667.0, duration_s=0.05))
+    entry = ds.manifest["sensors"]["ImuErrors"]["physics"]["sampling"]
+    assert entry["decimation"] == 1
+    assert entry["gyroscope"] == {"filter": "none"} == entry["accelerometer"]
+    for col in ("f_z", "w_x"):
+        assert np.max(np.abs(ds.imu[col] - ds.truth[col])) <= 1e-9 * (1 + ds.truth[col].abs().max())
+
+
+def test_unfiltered_decimation_aliases_at_full_amplitude():
+    """filter: none keeps every M-th internal sample: 300 Hz at 250 Hz appears at 50 Hz whole
+    (the decimation without a filter that breaks a noise model fitted at the output rate)."""
+    ds = pipeline.simulate(profile(250, {"odr_hz": 1000, "filter": "none"}))
+    t, fz = steady(ds, "f_z")
+    assert abs(amplitude(t, fz, 50.0) - A) <= 1e-6 * A
+
+
+def test_a_rate_table_survives_the_manifest():
+    """A dataset's manifest (JSON) writes the rates as strings; read back they are the same."""
+    import json
+
+    from imusim.sensors.imu import ImuConfig
+
+    block = ImuConfig.model_validate({"grade": "automotive", "sampling": "grade"})
+    again = ImuConfig.model_validate(json.loads(json.dumps(block.model_dump(mode="json"))))
+    assert again.sampling == block.sampling
+    assert again.sampling.triad("gyroscope", 104.0) == ("butterworth", 33.0, 2)
+
+
+RATE_BAD = {
+    "rate_not_offered": (
+        {"rate": 100},
+        ["imu.sampling.rates", "104", "6667", "100 Hz", "imu_rate_hz"],
+    ),
+    "rate_bandwidth_above_nyquist": (
+        {
+            "sampling": {
+                "odr_hz": 1000,
+                "bandwidth_hz": 100,
+                "rates": {"100": {"gyroscope": {"bandwidth_hz": 700}}},
+            }
+        },
+        ["imu.sampling.rates.100.gyroscope.bandwidth_hz", "500 Hz", "output rate 100 Hz"],
+    ),
+    "none_with_bandwidth": (
+        {"sampling": {"odr_hz": 1000, "filter": "none", "bandwidth_hz": 100}},
+        ["imu.sampling.bandwidth_hz", "filter: none"],
+    ),
+    "rate_key_not_a_number": (
+        {"sampling": {"odr_hz": 1000, "bandwidth_hz": 100, "rates": {"fast": {}}}},
+        ["imu.sampling.rates"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RATE_BAD))
+def test_bad_rate_tables_exit_2_with_one_paragraph(tmp_path, case):
+    change, needles = RATE_BAD[case]
+    prof = automotive(change.get("rate", 104))
+    if "sampling" in change:
+        prof["imu"] = {"sampling": change["sampling"]}
+        prof["imu_rate_hz"] = 100
+    assert_generate_refused(tmp_path, prof, needles)

@@ -17,7 +17,7 @@ from refusals import assert_generate_refused
 
 from imusim import pipeline
 from imusim.analysis.filter import run_filter
-from imusim.sensors.imu import PRESETS, resolve_imu
+from imusim.sensors.imu import PRESETS, ImuConfig, resolve_imu
 
 G0 = 9.80665
 DPS = math.pi / 180.0
@@ -72,6 +72,34 @@ def test_preset_responses_to_the_specific_force_squared_are_the_datasheets():
     )
 
 
+def test_preset_gyro_nonlinearity_is_the_datasheets():
+    # The same rule for the rate, K2g = 2 NL / FS [1 / (rad/s)]: BMI088 0.05 % FS at +-2000
+    # deg/s, ASM330LHH 0.01 % FS at +-2000 deg/s (its table's condition), ADIS16465-1 0.2 % FS
+    # at +-125 deg/s; the HG4930's scale-factor linearity, 100 ppm, read as of full scale,
+    # +-400 deg/s (and +-20 g for its accelerometers).
+    def k2(nl_percent, fs):
+        return 2.0 * nl_percent / 100.0 / fs
+
+    for grade, nl, fs_dps in (
+        ("consumer", 0.05, 2000.0),
+        ("automotive", 0.01, 2000.0),
+        ("industrial", 0.2, 125.0),
+        ("tactical", 0.01, 400.0),
+    ):
+        got = resolve_imu(grade, None, None).gyroscope.extra["nonlinearity"]
+        np.testing.assert_allclose(got, k2(nl, fs_dps * DPS), rtol=1e-12, err_msg=grade)
+    acc = resolve_imu("tactical", None, None).accelerometer.extra["nonlinearity"]
+    np.testing.assert_allclose(acc, k2(0.01, 20.0 * G0), rtol=1e-12)
+
+
+def test_hg4930_scale_factor_g_sensitivity_is_its_manuals():
+    # "Scale Factor G-Sensitivity (ppm/g 1 sigma): X Axis < 25, Y/Z Axes < 5", to a force in
+    # no stated direction: every element of the axis's row [1 / (m/s^2)].
+    S = resolve_imu("tactical", None, None).gyroscope.extra["scale_factor_g_sensitivity"]
+    want = np.array([[25.0] * 3, [5.0] * 3, [5.0] * 3]) * 1e-6 / G0
+    np.testing.assert_allclose(S, want, rtol=1e-12)
+
+
 def test_bmi088_temperature_coefficients_in_si():
     p = resolve_imu("consumer", None, None)
     np.testing.assert_allclose(p.gyroscope.extra["bias_tempco"], 0.015 * DPS, rtol=1e-12)
@@ -109,7 +137,7 @@ def test_temperature_terms_act_only_with_a_curve():
     drawn = a.manifest["sensors"]["ImuErrors"]["physics"]["drawn"]
     assert {s: sorted(d) for s, d in drawn.items()} == {
         "accelerometer": ["nonlinearity"],
-        "gyroscope": ["g_sensitivity"],
+        "gyroscope": ["g_sensitivity", "nonlinearity"],
     }
     # With a warm-up the gyro bias follows the preset's coefficient: 0.015 (deg/s)/K times
     # the difference to the reference, on top of the run at the reference (same seed).
@@ -167,7 +195,7 @@ def test_sampling_grade_is_the_parts_chain_written_out(tmp_path):
     assert recorded["odr_hz"] == 2000.0 and recorded["gyroscope"]["bandwidth_hz"] == 523.0
     # A grade without a chain of its own, or no grade: one paragraph naming the key.
     for imu, words in (
-        ({"grade": "automotive", "sampling": "grade"}, ["imu.sampling", "'automotive' has none"]),
+        ({"grade": "navigation", "sampling": "grade"}, ["imu.sampling", "'navigation' has none"]),
         ({"sampling": "grade"}, ["imu.sampling", "names no grade"]),
     ):
         assert_generate_refused(tmp_path, static(imu), words)
@@ -216,6 +244,28 @@ def test_the_automotive_preset_is_the_asm330lhh_data_sheet():
     np.testing.assert_allclose(g.flicker, 3.0 * DPH, rtol=1e-12)  # a floor, not a single bias
     assert not np.any(g.gm_sigma)
     assert g.flicker_tau_min == (1.0,) * 3 and g.flicker_tau_max == (1e4,) * 3
+
+
+def test_the_automotive_chain_is_the_asm330lhh_tables():
+    # DocID031239 rev 4: the output data rates; table 16, the gyros' LPF2 cut-off by rate (LPF1
+    # off, its default); table 58, the accelerometers' LPF1 at ODR / 2 (LPF2 off). At 6667 Hz
+    # both are at the Nyquist frequency of the top rate: no filter.
+    lpf2 = {12.5: 4.3, 26: 8.3, 52: 16.7, 104: 33, 208: 67, 416: 133, 833: 267, 1667: 539,
+            3333: 1137}  # fmt: skip
+    chain = ImuConfig.model_validate({"grade": "automotive", "sampling": "grade"}).sampling
+    assert sorted(chain.rates) == sorted([*lpf2, 6667])
+    for rate, cut in lpf2.items():
+        assert chain.triad("gyroscope", rate)[:2] == ("butterworth", cut)
+        assert chain.triad("accelerometer", rate)[:2] == ("butterworth", rate / 2)
+    assert chain.triad("gyroscope", 6667)[0] == chain.triad("accelerometer", 6667)[0] == "none"
+
+
+def test_the_adis16465_temperature_sensor_offset_is_its_data_sheets():
+    # "Output = 0x0000 at 0 degC (+-5 degC)", read as 3 sigma; one draw per run, constant.
+    assert PRESETS["industrial"]["temperature_sensor_offset_c"] == pytest.approx(5.0 / 3.0, 1e-3)
+    ds = pipeline.simulate(static({"grade": "industrial", "temperature": {"constant_c": 20.0}}))
+    d = ds.imu["temperature_c"].to_numpy() - ds.truth["temperature_c"].to_numpy()
+    assert np.ptp(d) <= 0.1 and abs(d.mean()) > 0.0  # one offset, rounded to the 0.1 degC LSB
 
 
 def test_the_temperature_sensor_offset_is_one_draw_per_run():

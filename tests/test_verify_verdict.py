@@ -170,14 +170,11 @@ def test_the_nees_bound_is_the_bonferroni_chi_square_quantile():
         assert tail == pytest.approx(NEES_ALPHA / n, rel=1e-9)
 
 
-def test_the_drift_model_carries_scale_factor_through_a_turn():
-    """A platform at rest turning at a constant yaw rate w: a gyro z scale factor s gives a
-    heading error s w t, an accelerometer z scale factor s' a vertical velocity error s' g t
-    (Earth rate and the vertical channel's instability: below 1e-3 of it in 20 s)."""
-    from imusim.analysis.roundtrip import predict_drift_covariance
+def _turning_platform(rate, lat):
+    """20 s of a level platform at rest turning at ``rate`` [rad/s] about z, at latitude
+    ``lat`` [rad]: the times, the normal gravity there and the truth table."""
     from imusim.nav import earth
 
-    rate, sigma_g, sigma_a, lat = 0.3, 1e-3, 2e-3, 0.7
     t = np.arange(0.0, 20.25, 0.25)
     g = float(earth.normal_gravity(lat, 0.0))
     zero = np.zeros_like(t)
@@ -185,6 +182,18 @@ def test_the_drift_model_carries_scale_factor_through_a_turn():
              "v_d": zero, "q_w": np.cos(rate * t / 2), "q_x": zero, "q_y": zero,
              "q_z": np.sin(rate * t / 2), "f_x": zero, "f_y": zero, "f_z": zero - g,
              "w_x": zero, "w_y": zero, "w_z": zero + rate}  # fmt: skip
+    return t, g, truth
+
+
+def test_the_drift_model_carries_scale_factor_through_a_turn():
+    """A platform at rest turning at a constant yaw rate w: a gyro z scale factor s gives a
+    heading error s w t, an accelerometer z scale factor s' a vertical velocity error s' g t
+    (Earth rate and the vertical channel's instability: below 1e-3 of it in 20 s)."""
+    from imusim.analysis.roundtrip import predict_drift_covariance
+
+    rate, sigma_g, sigma_a, lat = 0.3, 1e-3, 2e-3, 0.7
+    t, g, truth = _turning_platform(rate, lat)
+    zero = np.zeros_like(t)
     P0 = np.zeros((39, 39))  # the system without the acceleration effects' 21 states
     P0[21 + 8, 21 + 8] = sigma_a**2  # E_a[2, 2], the state's entries row by row after 21
     P0[30 + 8, 30 + 8] = sigma_g**2  # E_g[2, 2]
@@ -224,12 +233,31 @@ def test_the_drift_model_carries_the_acceleration_effects(state, row, power, wha
              "v_d": zero, "q_w": zero + 1.0, "q_x": zero, "q_y": zero, "q_z": zero,
              "f_x": zero, "f_y": zero, "f_z": zero - g, "w_x": zero, "w_y": zero,
              "w_z": zero}  # fmt: skip
-    P0 = np.zeros((60, 60))
+    P0 = np.zeros((72, 72))
     P0[state, state] = sigma**2
     times = np.array([5.0, 10.0, 20.0])
     inf = np.full(3, np.inf)
     P = predict_drift_covariance(truth, P0, np.zeros((12, 12)), inf, inf, times)
     assert np.sqrt(P[:, row, row]) == pytest.approx(sigma * g**power * times, rel=1e-3), what
+
+
+@pytest.mark.parametrize("term", ["nonlinearity", "scale_factor_g_sensitivity"])
+def test_the_drift_model_carries_the_gyro_rate_terms(term):
+    """A level platform turning at a constant rate about z: the z gyro's nonlinearity K2g_z
+    is a constant heading-rate error K2g rate^2, its scale-factor g-sensitivity S_zz one of
+    rate S_zz f_z = -rate S_zz g; the heading error grows as that rate times t."""
+    from imusim.analysis.roundtrip import predict_drift_covariance
+
+    rate, lat, sigma = 0.3, 0.7, 1e-3
+    t, g, truth = _turning_platform(rate, lat)
+    P0 = np.zeros((72, 72))
+    # K2g_z, the last of the three states after G2; S_zz, the last of the nine after them
+    state, size = (60 + 2, rate**2) if term == "nonlinearity" else (63 + 8, rate * g)
+    P0[state, state] = sigma**2
+    times = np.array([5.0, 10.0, 20.0])
+    inf = np.full(3, np.inf)
+    P = predict_drift_covariance(truth, P0, np.zeros((12, 12)), inf, inf, times)
+    assert np.sqrt(P[:, 8, 8]) == pytest.approx(sigma * size * times, rel=1e-3)
 
 
 def test_the_drift_steps_as_the_error_state_model_does():
@@ -250,7 +278,7 @@ def test_the_drift_steps_as_the_error_state_model_does():
              "q_z": np.sin(rate * t / 2), "f_x": zero, "f_y": zero, "f_z": zero - g,
              "w_x": zero, "w_y": zero, "w_z": zero + rate}  # fmt: skip
     Q = es.noise_psd(1e-3, 2e-5, 1e-3, 300.0, 1e-5, 100.0)
-    P0 = np.zeros((60, 60))
+    P0 = np.zeros((72, 72))
     P0[:21, :21] = np.diag([1e-7, 1e-7, 1.0] + [1e-2] * 3 + [1e-6] * 3 + [1e-6] * 12)
     times = np.array([2.0, 7.5, 30.0])
     got = predict_drift_covariance(truth, P0, Q, 300.0, 100.0, times)

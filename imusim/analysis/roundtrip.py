@@ -368,6 +368,8 @@ def plan_drift(manifest, truth) -> DriftPlan | None:
     P0[39:48, 39:48] = np.diag(_extra_var(g, "g_sensitivity", (3, 3)).ravel())
     P0[48:51, 48:51] = np.diag(_extra_var(a, "nonlinearity", (3,)))
     P0[51:60, 51:60] = np.diag(_extra_var(g, "g2_sensitivity", (3, 3)).ravel())
+    P0[60:63, 60:63] = np.diag(_extra_var(g, "nonlinearity", (3,)))
+    P0[63:72, 63:72] = np.diag(_extra_var(g, "scale_factor_g_sensitivity", (3, 3)).ravel())
     if not P0[_E_STATES:, _E_STATES:].any():
         P0 = P0[:_E_STATES, :_E_STATES]  # without acceleration effects, the smaller system
     duration = float(truth["t"][-1])
@@ -414,9 +416,10 @@ def _flicker_drift(a, g, truth, times, g_const):
 
 #: The drift's state: the 15 of the error-state model, constant accelerometer and gyro biases
 #: (3 + 3), the accelerometer's and gyro's scale-factor-and-misalignment matrices (9 + 9), the
-#: gyro's g-sensitivity G (9), the accelerometer's nonlinearity K2 (3) and the gyro's
-#: g^2-sensitivity G2 (9).
-_DRIFT_STATES = 60
+#: gyro's g-sensitivity G (9), the accelerometer's nonlinearity K2 (3), the gyro's
+#: g^2-sensitivity G2 (9), the gyro's nonlinearity K2g (3) and its scale-factor
+#: g-sensitivity S (9).
+_DRIFT_STATES = 72
 #: The states up to and with E_a, E_g: the system of an IMU without acceleration effects.
 _E_STATES = 39
 
@@ -470,25 +473,29 @@ def predict_drift_covariance(
     truth, P0, Q, tau_a, tau_g, times, *, step_s=1.0, gravity_constant=None
 ) -> np.ndarray:
     """Covariance (n, k, k) of the drift's state at ``times`` [s] along ``truth``, k the
-    size of ``P0``: 60, or 39 without the acceleration effects.
+    size of ``P0``: 72, or 39 without the acceleration effects.
 
     The 21 states of :func:`imusim.nav.errorstate.predict_covariance` with ``constant_biases``,
     the 18 entries of E_a and E_g: dx/dt = F x + B_a H(f^b) vec(E_a) + B_g H(w^b) vec(E_g), and
     the acceleration effects the same way (B_g H(f^b) vec(G), B_a diag(f^2) K2, B_g H(f^2)
-    vec(G2)),
+    vec(G2), B_g diag(w^2) K2g, B_g diag(w) H(f^b) vec(S)),
     where B_a, B_g are the columns through which a constant bias enters (an error E x of a
     sensor is a bias of that size).  F and G are taken at each step's middle (the truth's
     nearest row), f^b and w^b as their means over the step (:func:`_step_means`), and each
-    step is discretized exactly (Van Loan).
+    step is discretized exactly (Van Loan).  An acceleration-effect state with no variance in
+    ``P0`` stays at zero (it is a constant): it is left out of the propagation, whose cost grows
+    with the cube of the states propagated, and comes back as zeros in the result.
     """
     grid, mids = es.step_grid(times, step_s)
     rows = es.truth_rows(truth, mids) if mids.size else {}
     f_mean = _step_means(truth, grid, "f")
     H_f = _times_matrix(f_mean)
-    H_w = _times_matrix(_step_means(truth, grid, "w"))
+    w_mean = _step_means(truth, grid, "w")
+    H_w = _times_matrix(w_mean)
     # f^2 over a step as the square of its mean: the motion is smooth over the 1 s steps.
     H_f2 = _times_matrix(f_mean**2)
     n = len(P0)  # _DRIFT_STATES, or _E_STATES without the acceleration effects
+    live = np.r_[np.arange(min(n, _E_STATES)), _E_STATES + np.flatnonzero(np.diag(P0)[_E_STATES:])]
 
     def matrices(b0, b1):
         Fs, Gs = np.zeros((b1 - b0, n, n)), np.zeros((b1 - b0, n, 12))
@@ -504,11 +511,19 @@ def predict_drift_covariance(
                 Fs[i - b0, :9, 39:48] = F[:9, 18:21] @ H_f[i]  # G f: a gyro bias of that size
                 Fs[i - b0, :9, 48:51] = F[:9, 15:18] * f_mean[i] ** 2  # K2_i f_i^2, per axis
                 Fs[i - b0, :9, 51:60] = F[:9, 18:21] @ H_f2[i]  # G2 f^2
+                Fs[i - b0, :9, 60:63] = F[:9, 18:21] * w_mean[i] ** 2  # K2g_i w_i^2
+                # w_i S_ij f_j: row i of H(f) times w_i
+                Fs[i - b0, :9, 63:72] = F[:9, 18:21] @ (w_mean[i][:, None] * H_f[i])
             Gs[i - b0, :21] = G
-        return Fs, Gs
+        return Fs[:, live][:, :, live], Gs[:, live]
 
     # about 12 MB of matrices per block
-    return es.propagate(P0, Q, grid, times, matrices, block=256)
+    P = es.propagate(P0[np.ix_(live, live)], Q, grid, times, matrices, block=256)
+    if len(live) == n:
+        return P
+    out = np.zeros((len(P), n, n))
+    out[:, live[:, None], live] = P
+    return out
 
 
 def drift_report(plan: DriftPlan, flown: RoundTrip) -> DriftReport:

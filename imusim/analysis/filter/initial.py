@@ -57,6 +57,8 @@ def initial_estimate(first, P0, seed, s) -> Estimate:
         est.Gg = s.gyro.G.copy()
     est.Na = s.acc.N.copy() if s.acc.fixed else est.Na
     est.Ng = s.gyro.N.copy() if s.gyro.fixed else est.Ng
+    est.Nw = s.gyro.Nw.copy() if s.gyro.fixed else est.Nw
+    est.Sg = s.gyro.S.copy() if s.gyro.fixed else est.Sg
     est.ba_gm = np.zeros((s.acc.components, 3))
     est.bg_gm = np.zeros((s.gyro.components, 3))
     return est

@@ -63,6 +63,8 @@ class Estimate:
     # The responses to f^2: accelerometer nonlinearity (diagonal), gyro g^2-sensitivity.
     Na: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     Ng: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    Nw: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))  # gyro nonlinearity (diag)
+    Sg: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))  # its SF g-sensitivity
     gnss_pos: np.ndarray = field(default_factory=_z3)  # receiver error, NED [m]
     gnss_vel: np.ndarray = field(default_factory=_z3)  # [m/s]
     baro: float = 0.0  # barometer bias [m]
@@ -98,7 +100,7 @@ class Window:
                       self.alt[a : b + 1], self.v[a : b + 1], self.q[a : b + 1],
                       self.w[a : b + 1], self.C[a:b], self.dtheta[a:b], self.dv[a:b])  # fmt: skip
 
-    def interval_terms(self, Ea, Eg, Gg=(), Na=(), Ng=()):
+    def interval_terms(self, Ea, Eg, Gg=(), Na=(), Ng=(), Nw=(), Sg=()):
         """What F needs of the interval: the midpoint row (with f^b such that T_b^n f^b is
         the mean specific force in NED), mean T_b^n, T_b^n at the midpoint, and the E,
         g-sensitivity and f^2-response elements' mean columns."""
@@ -118,16 +120,29 @@ class Window:
         sq = self.dv**2 / np.diff(self.t)[:, None] if (Na or Ng) else None
         Mna = es.scale_misalignment_columns(self.C, sq, Na, T) if Na else None
         Mng = es.scale_misalignment_columns(self.C, sq, Ng, T) if Ng else None
-        return mid, self.C.mean(axis=0), C_mid, Ma, Mg, Mgs, Mna, Mng
+        # The gyro nonlinearity's regressor w_i^2, the same way from the angle increments.
+        sq_w = self.dtheta**2 / np.diff(self.t)[:, None] if Nw else None
+        Mnw = es.scale_misalignment_columns(self.C, sq_w, Nw, T) if Nw else None
+        Msg = None
+        if Sg:
+            # The scale-factor g-sensitivity's regressor w_i f_j, per interval dtheta_i dv_j / dt.
+            wf = np.einsum("ki,kj->kij", self.dtheta, self.dv) / np.diff(self.t)[:, None, None]
+            cols = np.einsum("kai,kij->aij", self.C, wf) / T
+            Msg = np.stack([cols[:, i, j] for i, j in Sg], axis=-1)
+        return mid, self.C.mean(axis=0), C_mid, Ma, Mg, Mgs, Mna, Mng, Mnw, Msg
 
 
-def g_hat(est: Estimate, mid: dict):
-    """The gyro's estimated sensitivity to the specific force at the row ``mid``,
-    d(G f + N f^2)/df = G + 2 N diag(f) (None without either term)."""
-    if not (np.any(est.Gg) or np.any(est.Ng)):
+def g_hat(est: Estimate, mid: dict, w=None):
+    """The gyro's estimated sensitivity to the specific force at the row ``mid`` (and the
+    rate ``w``), d(G f + N f^2 + w S f)/df = G + 2 N diag(f) + diag(w) S (None without
+    these terms)."""
+    if not (np.any(est.Gg) or np.any(est.Ng) or np.any(est.Sg)):
         return None
     f = np.array([mid["f_x"], mid["f_y"], mid["f_z"]])
-    return est.Gg + 2.0 * est.Ng * f[None, :]
+    out = est.Gg + 2.0 * est.Ng * f[None, :]
+    if w is not None and np.any(est.Sg):
+        out = out + np.asarray(w)[:, None] * est.Sg
+    return out
 
 
 def gm_bias(b0, tau, extra, extra_tau, age):
@@ -169,15 +184,18 @@ def _compensated(est: Estimate, imu, k0, k1, tau_a, tau_g, extra_tau):
             sq = out["f"] ** 2 @ N.T
             out["w"] = out["w"] - sq
             out["dtheta"] = out["dtheta"] - 0.5 * dt * (sq[:-1] + sq[1:])
-        if np.any(N) and rate == "f":
-            # The nonlinearity, f_c = f + K2 f^2 per axis:
-            # solved for f exactly (the root near f_c, written so that K2 = 0 gives f_c),
-            # and the increments less the trapezoid of K2 f^2.
-            k2, f_c = np.diag(N), out["f"]
-            f = 2.0 * f_c / (1.0 + np.sqrt(np.maximum(1.0 + 4.0 * k2 * f_c, 0.0)))
-            sq = k2 * f**2
-            out["f"] = f
-            out["dv"] = out["dv"] - 0.5 * dt * (sq[:-1] + sq[1:])
+        own = np.diag(est.Na if rate == "f" else est.Nw)
+        # The gyros' scale factor grows by s = S f (of the compensated specific force).
+        s = out["f"] @ est.Sg.T if rate == "w" and np.any(est.Sg) else None
+        if np.any(own) or s is not None:
+            # The triad's nonlinearity and scale-factor change, r_c = (1 + s) r + K2 r^2 per
+            # axis: solved for r exactly (the root near r_c / (1 + s), written so that K2 = 0
+            # gives it), and the increments less the trapezoid of s r + K2 r^2.
+            r_c, a = out[rate], 1.0 if s is None else 1.0 + s
+            r = 2.0 * r_c / (a + np.sqrt(np.maximum(a * a + 4.0 * own * r_c, 0.0)))
+            sq = own * r**2 + (0.0 if s is None else s * r)
+            out[rate] = r
+            out[inc] = out[inc] - 0.5 * dt * (sq[:-1] + sq[1:])
     return out["w"], out["dtheta"], out["f"], out["dv"]
 
 

@@ -15,6 +15,8 @@ estimate), the seed's 15 first (:data:`imusim.nav.errorstate.STATE_NAMES`)::
     Gg             elements of the gyro's g-sensitivity (rad/s per m/s^2), constants
     Na, Ng         elements of the response to f^2: the accelerometer's nonlinearity K2_i
                    (1 / (m/s^2)), the gyro's g^2-sensitivity G2_ij (rad/s per (m/s^2)^2)
+    Nw             the gyro's nonlinearity K2g_i, its response to w_i^2 (1 / (rad/s))
+    Sg             elements of the gyro's scale-factor g-sensitivity S_ij (1 / (m/s^2))
     gnss_pos       the receiver's Gauss-Markov position error, NED [m]
     gnss_vel       the receiver's Gauss-Markov velocity error, NED [m/s]
     baro           the barometer's Gauss-Markov bias [m]
@@ -27,7 +29,9 @@ delta r = b + b_on + delta E r + w, which the seed puts into the velocity (accel
 attitude (gyro) errors through +T_b^n: F[vel, ba] = F[vel, ba_on] = T_b^n, F[vel, Ea_ij] =
 T_b^n[:, i] f_j (:func:`imusim.nav.errorstate.scale_misalignment_columns`), and the same for the
 gyro into att; a g-sensitivity element G_ij has the column T_b^n[:, i] f_j in att, an element
-N_ij of the response to f^2 the column T_b^n[:, i] f_j^2.  A Gauss-Markov state has F = -1 /
+N_ij of the response to f^2 the column T_b^n[:, i] f_j^2, and a gyro nonlinearity K2g_i the
+column T_b^n[:, i] w_i^2, a scale-factor g-sensitivity element S_ij the column
+T_b^n[:, i] w_i f_j.  A Gauss-Markov state has F = -1 /
 tau and driving density 2 sigma^2 / tau; a random constant F = 0 and the density of its random
 walk (0 for E).
 
@@ -99,6 +103,8 @@ class StateLayout:
     Gg: tuple = ()  # the (i, j) elements of the gyro's g-sensitivity that are states
     Na: tuple = ()  # the (i, i) elements of the accelerometer's nonlinearity that are states
     Ng: tuple = ()  # the (i, j) elements of the gyro's g^2-sensitivity that are states
+    Nw: tuple = ()  # the (i, i) elements of the gyro's nonlinearity that are states
+    Sg: tuple = ()  # the (i, j) elements of the gyro's scale-factor g-sensitivity
     ka: int = 0  # further Gauss-Markov components of the accelerometer (3 states each)
     kg: int = 0
 
@@ -116,6 +122,8 @@ def state_layout(
     Gg=(),
     Na=(),
     Ng=(),
+    Nw=(),
+    Sg=(),
     ka=0,
     kg=0,
     gnss_pos=False,
@@ -137,6 +145,8 @@ def state_layout(
         ("Gg", bool(Gg), [f"G_g_{_AXES[i]}{_AXES[j]}" for i, j in Gg]),
         ("Na", bool(Na), [f"K2_a_{_AXES[i]}" for i, _ in Na]),
         ("Ng", bool(Ng), [f"G2_g_{_AXES[i]}{_AXES[j]}" for i, j in Ng]),
+        ("Nw", bool(Nw), [f"K2_g_{_AXES[i]}" for i, _ in Nw]),
+        ("Sg", bool(Sg), [f"S_g_{_AXES[i]}{_AXES[j]}" for i, j in Sg]),
         ("gnss_pos", gnss_pos, ["gnss_n", "gnss_e", "gnss_d"]),
         ("gnss_vel", gnss_vel, ["gnss_v_n", "gnss_v_e", "gnss_v_d"]),
         ("baro", baro, ["baro_bias"]),
@@ -148,7 +158,8 @@ def state_layout(
             names += block
     return StateLayout(
         n=len(names), names=tuple(names), blocks=blocks, Ea=tuple(Ea), Eg=tuple(Eg),
-        Gg=tuple(Gg), Na=tuple(Na), Ng=tuple(Ng), ka=int(ka), kg=int(kg),
+        Gg=tuple(Gg), Na=tuple(Na), Ng=tuple(Ng), Nw=tuple(Nw), Sg=tuple(Sg), ka=int(ka),
+        kg=int(kg),
     )  # fmt: skip
 
 
@@ -218,7 +229,7 @@ class ProcessModel:
         return np.exp(self.rates * dt)
 
     def F_and_G(self, mid: dict, C_mean, C_mid, Ma, Mg, Mgs=None, Mna=None, Mng=None,
-                G_hat=None):  # fmt: skip
+                Mnw=None, Msg=None, G_hat=None):  # fmt: skip
         """F (n, n) and G (n, m) of one interval.
 
         Parameters
@@ -238,10 +249,15 @@ class ProcessModel:
             force's increments as the regressor.
         Mna, Mng : ndarray (3, len(Na)), (3, len(Ng)), optional
             The response to f^2's mean columns, the regressor f^2.
+        Mnw : ndarray (3, len(Nw)), optional
+            The gyro nonlinearity's mean columns, the regressor w^2.
+        Msg : ndarray (3, len(Sg)), optional
+            The scale-factor g-sensitivity's mean columns, the regressor w_i f_j.
         G_hat : ndarray (3, 3), optional
             The gyro's estimated sensitivity to the specific force at the midpoint, d(G f +
-            N f^2)/df = G + 2 N diag(f): the gyro is compensated with the compensated
-            specific force, so every accelerometer error e^b moves the rate by -G_hat e^b.
+            N f^2 + w S f)/df = G + 2 N diag(f) + diag(w) S: the gyro is compensated with the
+            compensated specific force, so every accelerometer error e^b moves the rate by
+            -G_hat e^b.
         """
         lay, s = self.layout, self.s
         n = lay.n
@@ -268,6 +284,10 @@ class ProcessModel:
             F[VEL, lay.get("Na")] = Mna
         if lay.Ng:
             F[ATT, lay.get("Ng")] = Mng
+        if lay.Nw:
+            F[ATT, lay.get("Nw")] = Mnw
+        if lay.Sg:
+            F[ATT, lay.get("Sg")] = Msg
         for name, block in lay.blocks.items():
             if name.startswith("clock_"):  # delta' = delta_dot
                 F[block.start, block.start + 1] = 1.0
@@ -312,10 +332,11 @@ def initial_covariance(lay: StateLayout, s: Sensors, lat, alt, sig, pairs=None,
             d[lay.get(f"b{name}_gm")] = np.sqrt(triad.extra_initial_var).ravel()
     if lay.Gg and not s.gyro.fixed:
         d[lay.get("Gg")] = [abs(s.gyro.G[i, j]) for i, j in lay.Gg]
-    for name, triad in (("Na", s.acc), ("Ng", s.gyro)):
+    for name, triad, M in (("Na", s.acc, s.acc.N), ("Ng", s.gyro, s.gyro.N),
+                           ("Nw", s.gyro, s.gyro.Nw), ("Sg", s.gyro, s.gyro.S)):  # fmt: skip
         elems = getattr(lay, name)
         if elems and not triad.fixed:
-            d[lay.get(name)] = [abs(triad.N[i, j]) for i, j in elems]
+            d[lay.get(name)] = [abs(M[i, j]) for i, j in elems]
     g = s.gnss
     if lay.get("gnss_pos") is not None:
         d[lay.get("gnss_pos")] = [g.gm_sigma_h_m, g.gm_sigma_h_m, g.gm_sigma_v_m]

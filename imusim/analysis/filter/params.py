@@ -23,6 +23,10 @@ the generator injects and how the filter takes it (docs/score.md, "The reference
   K2_i f_i^2) and the gyros' g^2-sensitivity G2_ij (error G2_ij f_j^2), as a matrix N with
   error sum_j N_ij f_j^2 (diagonal for the accelerometers): one random-constant state per
   non-zero element, as the g-sensitivity.
+* The gyros' nonlinearity K2g_i (error K2g_i w_i^2, the response to the rate squared), as the
+  diagonal matrix Nw: one random-constant state per non-zero axis.
+* The gyros' scale-factor g-sensitivity S (error w_i S_ij f_j, 1 / (m/s^2)): one
+  random-constant state per non-zero element, as the g-sensitivity.
 * Turn-on bias (1-sigma B0) and bias random walk (K): one random-constant state per axis, P0 =
   B0^2, driven by K^2.
 * Scale factor and misalignment: the matrix E of ``(I + E)`` (diagonal: scale factor,
@@ -49,6 +53,11 @@ class FilterError(ValueError):
     paragraph naming the dataset and the reason."""
 
 
+def _nonzero(M) -> tuple:
+    """The (i, j) of the elements of a 3 x 3 matrix that are not zero, row by row."""
+    return tuple((i, j) for i in range(3) for j in range(3) if M[i, j] != 0)
+
+
 @dataclass(frozen=True)
 class Triad:
     """One IMU triad's errors in SI (m/s^2 or rad/s), per axis."""
@@ -72,6 +81,11 @@ class Triad:
     # Response to f^2 (3, 3) [unit per (m/s^2)^2]: the accelerometers' nonlinearity on the
     # diagonal, or the gyros' g^2-sensitivity; 1-sigma, or the values when fixed.
     N: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    # Response to w^2 (3, 3) [1 / (rad/s)]: the gyros' nonlinearity on the diagonal (zero for
+    # the accelerometers); 1-sigma, or the values when fixed.
+    Nw: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    # Scale-factor g-sensitivity (3, 3) [1 / (m/s^2)] of the gyros; 1-sigma, or the values.
+    S: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
 
     @property
     def const_on(self) -> bool:
@@ -81,17 +95,27 @@ class Triad:
     @property
     def elements(self) -> tuple:
         """The (i, j) elements of E that are not zero: each is one state."""
-        return tuple((i, j) for i in range(3) for j in range(3) if self.E[i, j] != 0)
+        return _nonzero(self.E)
 
     @property
     def g_elements(self) -> tuple:
         """The (i, j) elements of the g-sensitivity that are not zero: each is one state."""
-        return tuple((i, j) for i in range(3) for j in range(3) if self.G[i, j] != 0)
+        return _nonzero(self.G)
 
     @property
     def n_elements(self) -> tuple:
         """The (i, j) elements of the response to f^2 that are not zero: each is one state."""
-        return tuple((i, j) for i in range(3) for j in range(3) if self.N[i, j] != 0)
+        return _nonzero(self.N)
+
+    @property
+    def s_elements(self) -> tuple:
+        """The (i, j) elements of the scale-factor g-sensitivity that are not zero."""
+        return _nonzero(self.S)
+
+    @property
+    def w_elements(self) -> tuple:
+        """The (i, i) elements of the response to w^2 that are not zero: each is one state."""
+        return _nonzero(self.Nw)  # diagonal
 
     @property
     def components(self) -> int:
@@ -132,19 +156,22 @@ def _components(p, path):
     return sig[keep], tau[keep]
 
 
-def _g_sensitivity(p, path):
-    G = getattr(p, "g_sensitivity", None)
+def _g_sensitivity(p, path, name="g_sensitivity", unit="rad/s per m/s^2"):
+    """A 3 x 3 term of the triad (zeros without it): its attribute, else its extra entry."""
+    G = getattr(p, name, None)
+    if G is None:
+        G = dict(getattr(p, "extra", None) or {}).get(name)
     if G is None:
         return np.zeros((3, 3))
     try:
         G = np.array(G, dtype=float).reshape(3, 3)
     except (TypeError, ValueError):
         raise FilterError(
-            f"{path}: the {p.sensor}'s g_sensitivity is not a 3 x 3 matrix; the reference "
-            "filter models it as one [rad/s per m/s^2]"
+            f"{path}: the {p.sensor}'s {name} is not a 3 x 3 matrix; the reference filter "
+            f"models it as one [{unit}]"
         ) from None
     if not np.all(np.isfinite(G)):
-        raise FilterError(f"{path}: the {p.sensor}'s g_sensitivity has a value that is not finite")
+        raise FilterError(f"{path}: the {p.sensor}'s {name} has a value that is not finite")
     return G
 
 
@@ -164,6 +191,17 @@ def _squared_response(p, path):
     return N
 
 
+def _rate_response(p, path):
+    """Nw of the triad (the module docstring): the gyros' nonlinearity on the diagonal."""
+    k2 = dict(getattr(p, "extra", None) or {}).get("nonlinearity")
+    if p.sensor != "gyroscope" or k2 is None:
+        return np.zeros((3, 3))
+    Nw = np.diag(np.asarray(k2, dtype=float))
+    if not np.all(np.isfinite(Nw)):
+        raise FilterError(f"{path}: the gyroscope's nonlinearity has a value that is not finite")
+    return Nw
+
+
 #: The TriadParams fields the filter models (or, like ``keys``, that are no error).
 _MODELLED = frozenset(
     {
@@ -178,7 +216,14 @@ _MODELLED = frozenset(
 #: and the temperature coefficients: they act only through an ``imu.temperature`` block, which
 #: :func:`sensors_of` refuses, so in a dataset the filter takes they have acted on nothing.
 _MODELLED_EXTRA = frozenset(
-    {"g_sensitivity", "g2_sensitivity", "nonlinearity", "bias_tempco", "scale_factor_tempco"}
+    {
+        "g_sensitivity",
+        "g2_sensitivity",
+        "nonlinearity",
+        "scale_factor_g_sensitivity",
+        "bias_tempco",
+        "scale_factor_tempco",
+    }
 )
 
 #: The keys of a profile's ``imu:`` block the filter knows.
@@ -246,6 +291,8 @@ def _triad(p, dt, path="<dataset>") -> Triad:
         ),
         G=_g_sensitivity(p, path),
         N=_squared_response(p, path),
+        Nw=_rate_response(p, path),
+        S=_g_sensitivity(p, path, "scale_factor_g_sensitivity", "1 / (m/s^2)"),
     )
 
 

@@ -78,6 +78,7 @@ DEFAULT_INITIAL_SIGMA = {
 #: The attitude correction [rad] above which a window is cut short and fed back at its next
 #: step (_window in the module docstring).
 _REFEED_RAD = 1e-3
+_IMU_BLOCKS = ("Ea", "Eg", "Gg", "Na", "Ng", "Nw", "Sg")  #: in interval_terms' order
 
 
 @dataclass(frozen=True)
@@ -183,8 +184,8 @@ def _feedback(est: Estimate, x, lay) -> None:
         sl = lay.get(name)
         if sl is not None:
             setattr(est, name, getattr(est, name) + x[sl])
-    for name, elems in (("Ea", lay.Ea), ("Eg", lay.Eg), ("Gg", lay.Gg), ("Na", lay.Na),
-                        ("Ng", lay.Ng)):  # fmt: skip
+    for name in _IMU_BLOCKS:
+        elems = getattr(lay, name)
         if elems:
             E = getattr(est, name).copy()
             for c, (i, j) in enumerate(elems):
@@ -231,6 +232,8 @@ def _layout(s, opt, use, path, clocks=()):
         Gg=s.gyro.g_elements if imu else (),
         Na=s.acc.n_elements if imu else (),
         Ng=s.gyro.n_elements if imu else (),
+        Nw=s.gyro.w_elements if imu else (),
+        Sg=s.gyro.s_elements if imu else (),
         ka=s.acc.components,
         kg=s.gyro.components,
         gnss_pos=aug and gm_pos,
@@ -464,8 +467,8 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
             for k0, k1 in zip(steps[:-1], steps[1:], strict=True):
                 k0, k1 = int(k0), int(k1)
                 part = win.part(k0 - w0, k1 - w0)
-                terms = part.interval_terms(lay.Ea, lay.Eg, lay.Gg, lay.Na, lay.Ng)
-                F, G = model.F_and_G(*terms, G_hat=g_hat(est, terms[0]))
+                terms = part.interval_terms(*(getattr(lay, b) for b in _IMU_BLOCKS))
+                F, G = model.F_and_G(*terms, G_hat=g_hat(est, terms[0], part.w.mean(axis=0)))
                 j = int(np.searchsorted(stops, k1, side="right"))
                 subs = stops[i:j]
                 base = math.gcd(*np.diff(np.append(k0, subs)).tolist())

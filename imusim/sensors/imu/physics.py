@@ -26,7 +26,7 @@ from ...core.streams import stream
 from .acceleration import AccelerationEffects
 from .physics_keys import EXTRA_NAMES
 from .presets import PRESETS
-from .sampling import SamplingChain, decimation
+from .sampling import SamplingChain
 from .temperature import TEMPERATURE, TemperatureCurve, sensor_reading
 
 __all__ = ["Physics"]
@@ -68,7 +68,7 @@ class Physics:
         self.chain = None
         if sampling is not None:
             # The decimation at the nominal rate (checked); rate_hz is the true rate.
-            m = decimation(sampling.odr_hz, float(rate_hz)) or round(sampling.odr_hz / rate_hz)
+            m = sampling.decimation(float(rate_hz)) or round(sampling.odr_hz / rate_hz)
             self.chain = SamplingChain(sampling, rate_hz, m, self.effects)
         self.temp = getattr(config, "temperature", None)
         part = PRESETS.get(getattr(config, "grade", None) or "", {})

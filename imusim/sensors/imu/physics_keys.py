@@ -38,6 +38,7 @@ EXTRA_NAMES = (
     "scale_factor_tempco",
     "g_sensitivity",
     "g2_sensitivity",
+    "scale_factor_g_sensitivity",
     "nonlinearity",
     "asymmetry",
     "cross_coupling",
@@ -97,6 +98,15 @@ def extra_params(sensor: str, make) -> tuple:
     else:
         rows += [
             (
+                # ppm/(deg/s): 1e-6 w (w / (deg/s)), the accelerometer's ppm/g for the rate.
+                "nonlinearity",
+                "1/(rad/s)",
+                {"nonlinearity_ppm_per_dps": 1e-6 / (math.pi / 180.0)},
+                "static",
+                "nonlinearity",
+                "nonlinearity",
+            ),
+            (
                 "g_sensitivity",
                 "rad/s/(m/s^2)",
                 {"g_sensitivity_deg_per_h_per_g": _DPH / _G0},
@@ -111,6 +121,15 @@ def extra_params(sensor: str, make) -> tuple:
                 "full",
                 "g2_sensitivity",
                 "g^2-sensitivity",
+            ),
+            (
+                # The scale factor's change with the specific force: w_i (S f)_i.
+                "scale_factor_g_sensitivity",
+                "1/(m/s^2)",
+                {"scale_factor_g_sensitivity_ppm_per_g": 1e-6 / _G0},
+                "full",
+                "scale_factor_g_sensitivity",
+                "scale-factor g-sensitivity",
             ),
         ]
     return tuple(make(*row) for row in rows)

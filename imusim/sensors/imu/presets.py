@@ -89,6 +89,8 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "scale_factor_tempco_ppm_per_c": 300.0,
                 # The datasheet's maximum, 0.1 (deg/s)/g on every axis, is 3 sigma there.
                 "g_sensitivity_deg_per_h_per_g": [[120.0] * 3] * 3,
+                # 0.05 % of full scale at +-2000 deg/s: K2 = 2 NL / FS.
+                "nonlinearity_ppm_per_dps": 0.5,
             },
         },
         "automotive": {
@@ -96,6 +98,36 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
             "temperature_sensor_lsb_c": 1.0 / 256.0,
             # The offset's limits, +-15 degC, as 3 sigma.
             "temperature_sensor_offset_c": 5.0,
+            # Taken with ``imu.sampling: grade``: the part filters at its output data rate. The
+            # gyros' LPF2 (fixed, table 16; LPF1 off, its default) and the accelerometers'
+            # LPF1 at ODR / 2 (table 58, LPF2 off, its default), from the 6667 Hz top rate;
+            # at 6667 Hz both sit at the internal Nyquist frequency and pass the samples. The
+            # filters' order is assumed.
+            "sampling": {
+                "odr_hz": 6667.0,
+                "filter": "butterworth",
+                "order": 2,
+                "rates": {
+                    rate: {
+                        "gyroscope": {"bandwidth_hz": gyro_hz} if gyro_hz else {"filter": "none"},
+                        "accelerometer": (
+                            {"bandwidth_hz": rate / 2} if gyro_hz else {"filter": "none"}
+                        ),
+                    }
+                    for rate, gyro_hz in (
+                        (12.5, 4.3),
+                        (26.0, 8.3),
+                        (52.0, 16.7),
+                        (104.0, 33.0),
+                        (208.0, 67.0),
+                        (416.0, 133.0),
+                        (833.0, 267.0),
+                        (1667.0, 539.0),
+                        (3333.0, 1137.0),
+                        (6667.0, None),
+                    )
+                },
+            },
             "accelerometer": {
                 "noise_density_ug_per_sqrt_hz": 60.0,
                 "bias_instability_ug": 40.0,
@@ -120,11 +152,15 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "range_dps": 250.0,
                 "bias_tempco_dps_per_c": 0.005,
                 "scale_factor_tempco_ppm_per_c": 70.0,
+                # 0.01 % of full scale at +-2000 deg/s, the table's condition: K2 = 2 NL / FS.
+                "nonlinearity_ppm_per_dps": 0.1,
             },
         },
         "industrial": {
             "part": "Analog Devices ADIS16465-1 (industrial MEMS IMU, +-125 deg/s)",
             "temperature_sensor_lsb_c": 0.1,
+            # "Output = 0x0000 at 0 degC (+-5 degC)": the +-5 degC as 3 sigma.
+            "temperature_sensor_offset_c": 1.667,
             # Taken with ``imu.sampling: grade``: 2000 SPS and the -3 dB bandwidths, 550 Hz
             # (gyros) and 600 Hz (accelerometers); the filter's order is assumed.
             "sampling": {
@@ -159,6 +195,8 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "g_sensitivity_deg_per_h_per_g": [[32.4] * 3] * 3,
                 # Vibration rectification, 0.0005 (deg/s)/g^2 (2 g rms, 50 Hz to 2 kHz).
                 "g2_sensitivity_deg_per_h_per_g2": [[1.8] * 3] * 3,
+                # 0.2 % of full scale at +-125 deg/s: K2 = 2 NL / FS.
+                "nonlinearity_ppm_per_dps": 32.0,
             },
         },
         "tactical": {
@@ -176,6 +214,9 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "scale_factor_ppm": 600.0,
                 "misalignment_mrad": 0.5,
                 "range_g": 20.0,
+                # The scale-factor linearity, 100 ppm (1 sigma), read as of full scale, as the
+                # other parts' nonlinearity: K2 = 2 L / FS.
+                "nonlinearity_ppm_per_g": 10.0,
             },
             "gyroscope": {
                 "arw_deg_per_sqrt_h": 0.04,
@@ -187,6 +228,11 @@ PRESETS: Mapping[str, Mapping[str, Any]] = freeze(
                 "misalignment_mrad": 0.5,
                 "range_dps": 400.0,
                 "g_sensitivity_deg_per_h_per_g": [[0.5] * 3] * 3,
+                # The scale-factor linearity, 100 ppm (1 sigma), as the accelerometers'.
+                "nonlinearity_ppm_per_dps": 0.5,
+                # Scale-factor g-sensitivity (1 sigma): x < 25, y and z < 5 ppm/g, to a force
+                # in no stated direction: every element of the axis's row, as the bias's.
+                "scale_factor_g_sensitivity_ppm_per_g": [[25.0] * 3, [5.0] * 3, [5.0] * 3],
             },
         },
         "navigation": {

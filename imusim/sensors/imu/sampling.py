@@ -12,7 +12,12 @@ as in the part.  The filters:
   point is exactly at ``bandwidth_hz``), which must lie below the internal Nyquist odr / 2;
 * ``sinc``: the sinc^order (CIC) decimator: ``order`` cascaded moving averages of M internal
   samples, |H(f)| = |sin(pi f M / odr) / (M sin(pi f / odr))|^order; its -3 dB frequency follows
-  from M (0.443 output rate for order 1), so it takes no ``bandwidth_hz``.
+  from M (0.443 output rate for order 1), so it takes no ``bandwidth_hz``;
+* ``none``: no filter, every M-th internal sample (a part whose filter is off aliases all).
+
+A part that sets its filters by its output data rate (the ASM330LHH) lists its rates in
+``rates``, each with the triads' keys at that rate; its rates are nominal, and the internal rate
+is the output rate times the nearest whole M to ``odr_hz`` / rate.
 
 The ideal rates at the internal instants t_j = j / odr come from the trajectory itself
 (:func:`imusim.nav.inverse.body_rates` of its closed forms), window by window, with the
@@ -34,7 +39,7 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from ...core.schema import Model, Positive, issues
 from ...nav.inverse import body_rates
@@ -46,79 +51,143 @@ __all__ = ["MAX_ODR_HZ", "SamplingChain", "SamplingConfig", "decimation", "sampl
 MAX_ODR_HZ = 100_000.0
 #: Internal samples evaluated at a time: bounds the memory of a window at a high rate.
 _BLOCK_SAMPLES = 65536
+_TRIADS = ("accelerometer", "gyroscope")
+_KINDS = Literal["butterworth", "sinc", "none"]
 
 
 class TriadFilter(Model):
     """``imu.sampling.accelerometer`` / ``.gyroscope``: that triad's filter, where it differs."""
 
-    filter: Literal["butterworth", "sinc"] | None = None
+    filter: _KINDS | None = None
     bandwidth_hz: Positive | None = None
     order: Annotated[int, Field(ge=1, le=8)] | None = None
+
+
+class RateFilters(Model):
+    """``imu.sampling.rates.R``: the triads' filters at the output rate R, where they differ."""
+
+    accelerometer: TriadFilter | None = None
+    gyroscope: TriadFilter | None = None
 
 
 class SamplingConfig(Model):
     """The ``imu.sampling`` block: internal rate, digital low-pass, decimation."""
 
     odr_hz: Annotated[Positive, Field(le=MAX_ODR_HZ)]
-    filter: Literal["butterworth", "sinc"] = "butterworth"
+    filter: _KINDS = "butterworth"
     bandwidth_hz: Positive | None = None
     order: Annotated[int, Field(ge=1, le=8)] = 2
     accelerometer: TriadFilter | None = None
     gyroscope: TriadFilter | None = None
+    #: The output rates the part offers [Hz], each with the filters it sets at that rate (a
+    #: part whose bandwidth follows its output data rate, such as the ASM330LHH). With it,
+    #: ``odr_hz`` is the part's nominal internal rate and a run must use one of these rates.
+    rates: dict[Positive, RateFilters] | None = None
     #: How the increments are made: ``integrated`` (the trapezoid of the filtered internal
     #: samples, as the ADIS1646x describe theirs) or ``summed`` (the sum of the raw internal
     #: samples over the interval, divided by the internal rate, as the HG4930 makes its
     #: navigation data).
     increments: Literal["integrated", "summed"] = "integrated"
 
-    def triad(self, sensor: str) -> tuple[str, float | None, int]:
-        """``(filter, bandwidth_hz, order)`` of a triad: its own keys, else the block's."""
-        own = getattr(self, sensor) or TriadFilter()
-        kind = own.filter or self.filter
-        # A triad that switches to sinc drops the block's bandwidth (sinc takes none).
-        inherited = self.bandwidth_hz if kind == self.filter else None
-        bw = own.bandwidth_hz if own.bandwidth_hz is not None else inherited
-        return kind, bw, own.order or self.order
+    def triad(self, sensor: str, rate_hz: float | None = None) -> tuple[str, float | None, int]:
+        """``(filter, bandwidth_hz, order)`` of a triad at an output rate of ``rates``: the
+        rate's keys, else the triad's own, else the block's."""
+        layers = [getattr(self, sensor) or TriadFilter()]
+        if rate_hz is not None and self.rates:
+            layers.append(getattr(self.rates[rate_hz], sensor) or TriadFilter())
+        kind, bw, order = self.filter, self.bandwidth_hz, self.order
+        for layer in layers:
+            if layer.filter is not None and layer.filter != kind:
+                # A layer that switches the filter drops the bandwidth it inherited.
+                kind, bw = layer.filter, None
+            bw = layer.bandwidth_hz if layer.bandwidth_hz is not None else bw
+            order = layer.order or order
+        return kind, bw, order
+
+    def decimation(self, rate_hz: float) -> int | None:
+        """M, internal samples per output interval at ``rate_hz``, or None when there is none.
+
+        Without ``rates``, odr_hz / rate_hz must be a whole number. With them, a part's rates
+        are nominal (the ASM330LHH's 104 Hz is 6667 Hz / 64.1): M is the nearest whole number,
+        and the internal rate is M times the output rate.
+        """
+        if self.rates:
+            return max(1, round(self.odr_hz / rate_hz))
+        return decimation(self.odr_hz, rate_hz)
+
+    def rate_key(self, rate_hz: float, rel: float = 1e-9) -> float | None:
+        """The key of ``rates`` that is ``rate_hz`` (to ``rel``), or None."""
+        for r in self.rates or ():
+            if abs(r - rate_hz) <= rel * r:
+                return r
+        return None
+
+    @field_validator("rates", mode="before")
+    @classmethod
+    def _rate_keys(cls, value):
+        # JSON (a dataset's manifest) writes the rates as strings: read "104.0" as 104.
+        if not isinstance(value, dict):
+            return value
+        out = {}
+        for key, filters in value.items():
+            try:
+                out[float(key) if isinstance(key, str) else key] = filters
+            except ValueError:
+                out[key] = filters  # left for the key's own check to name
+        return out
 
     @model_validator(mode="after")
     def _check(self):
         problems = []
-        for sensor in ("accelerometer", "gyroscope"):
-            kind, bw, _ = self.triad(sensor)
-            own = getattr(self, sensor)
-            given = own is not None and own.bandwidth_hz is not None
-            path = (sensor, "bandwidth_hz") if given else ("bandwidth_hz",)
-            if kind == "sinc":
-                if bw is not None:
-                    problems.append(
-                        (
-                            path,
-                            "a sinc (CIC) filter's bandwidth follows from the decimation (about "
-                            "0.443 of the output rate for order 1); remove bandwidth_hz, or use "
-                            "filter: butterworth",
-                        )
-                    )
-            elif bw is None:
-                problems.append(
-                    (
-                        path,
-                        "a butterworth filter needs its -3 dB frequency bandwidth_hz [Hz], below "
-                        "the internal Nyquist frequency odr_hz / 2",
-                    )
-                )
-            elif not bw < 0.5 * self.odr_hz:
-                problems.append(
-                    (
-                        path,
-                        f"must be below the Nyquist frequency of the internal rate, odr_hz / 2 = "
-                        f"{0.5 * self.odr_hz:g} Hz, got {bw:g} Hz (a digital filter cannot pass "
-                        "more than half its sample rate)",
-                    )
-                )
+        for rate in self.rates or [None]:
+            fs = self.odr_hz if rate is None else self.decimation(rate) * rate
+            for sensor in _TRIADS:
+                problems += self._triad_problems(sensor, rate, fs)
         if problems:
             unique = list(dict.fromkeys(problems))  # both triads inheriting one bad key
             raise issues(*unique)
         return self
+
+    def _triad_problems(self, sensor: str, rate, fs: float) -> list:
+        kind, bw, _ = self.triad(sensor, rate)
+        # The key to name: the innermost layer that gives the bandwidth (or should).
+        path: tuple = ("bandwidth_hz",)
+        own = getattr(self, sensor)
+        if own is not None and (own.bandwidth_hz is not None or own.filter is not None):
+            path = (sensor, "bandwidth_hz")
+        if rate is not None:
+            at = getattr(self.rates[rate], sensor)
+            if at is not None and (at.bandwidth_hz is not None or at.filter is not None):
+                path = ("rates", f"{rate:g}", sensor, "bandwidth_hz")
+        where = "" if rate is None else f" (at the output rate {rate:g} Hz)"
+        if kind in ("sinc", "none"):
+            if bw is None:
+                return []
+            why = (
+                "a sinc (CIC) filter's bandwidth follows from the decimation (about 0.443 of "
+                "the output rate for order 1)"
+                if kind == "sinc"
+                else "filter: none passes the internal samples as they are"
+            )
+            return [(path, f"{why}{where}; remove bandwidth_hz, or use filter: butterworth")]
+        if bw is None:
+            return [
+                (
+                    path,
+                    "a butterworth filter needs its -3 dB frequency bandwidth_hz [Hz], below "
+                    f"the internal Nyquist frequency odr_hz / 2{where}",
+                )
+            ]
+        if not bw < 0.5 * fs:
+            return [
+                (
+                    path,
+                    f"must be below the Nyquist frequency of the internal rate, odr_hz / 2 = "
+                    f"{0.5 * fs:g} Hz{where}, got {bw:g} Hz (a digital filter cannot pass "
+                    "more than half its sample rate)",
+                )
+            ]
+        return []
 
 
 def decimation(odr_hz: float, rate_hz: float) -> int | None:
@@ -130,6 +199,18 @@ def decimation(odr_hz: float, rate_hz: float) -> int | None:
 
 def sampling_problems(config: SamplingConfig, rate_hz: float) -> list[tuple[tuple, str]]:
     """The settings a run at ``rate_hz`` cannot honour (key paths relative to the block)."""
+    if config.rates:
+        if config.rate_key(rate_hz) is not None:
+            return []
+        offered = ", ".join(f"{r:g}" for r in sorted(config.rates))
+        return [
+            (
+                ("rates",),
+                f"the part outputs at {offered} Hz and sets its filters by that rate; the IMU "
+                f"rate is {rate_hz:g} Hz: imu_rate_hz (and --rate, if given) must be one of them, "
+                "or give the chain without rates",
+            )
+        ]
     if decimation(config.odr_hz, rate_hz) is None:
         return [
             (
@@ -160,8 +241,13 @@ class SamplingChain:
         self.config, self.M = config, int(decimate)
         self.fs = self.M * float(rate_hz)
         self.effects = effects
+        # The entry of the part's rates this run uses; the true rate may differ from its nominal
+        # one by the clock's drift (ppm), far less than the rates differ from each other.
+        key = config.rate_key(float(rate_hz), 1e-3) if config.rates else None
+        if config.rates and key is None:
+            raise ValueError(f"the sampling chain has no entry for {rate_hz:g} Hz in its rates")
         # rows 0-2 (f) and 3-5 (w) of the internal samples
-        self.filters = [_Filter(*config.triad(s), self.fs, self.M) for s in _TRIADS]
+        self.filters = [_Filter(*config.triad(s, key), self.fs, self.M) for s in _TRIADS]
         self.y_prev = None  # the last filtered internal sample (6,)
 
     def _filter(self, x: np.ndarray) -> np.ndarray:
@@ -217,9 +303,6 @@ class SamplingChain:
         }
 
 
-_TRIADS = ("accelerometer", "gyroscope")
-
-
 class _Filter:
     """One triad's digital low-pass at the internal rate, its state carried between calls."""
 
@@ -230,6 +313,8 @@ class _Filter:
         self.bandwidth_hz = bandwidth_hz
         if kind == "butterworth":
             self.sos, self.b = ss.butter(order, bandwidth_hz, fs=fs, output="sos"), None
+        elif kind == "none":
+            self.sos, self.b = None, np.ones(1)
         else:
             box = np.full(decimate, 1.0 / decimate)
             b = box
@@ -248,6 +333,8 @@ class _Filter:
         return np.abs(h)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.kind == "none":
+            return x
         ss = self.ss
         if self.zi is None:  # steady state for the first sample
             if self.sos is not None:
@@ -261,6 +348,8 @@ class _Filter:
         return y
 
     def manifest_entry(self) -> dict:
+        if self.kind == "none":
+            return {"filter": "none"}
         entry = {"filter": self.kind, "order": self.order}
         if self.kind == "butterworth":
             entry["bandwidth_hz"] = self.bandwidth_hz

@@ -246,7 +246,8 @@ def test_asm330lhh_at_its_top_rate_passes_the_samples():
     ds = pipeline.simulate(automotive(6667.0, duration_s=0.05))
     entry = ds.manifest["sensors"]["ImuErrors"]["physics"]["sampling"]
     assert entry["decimation"] == 1
-    assert entry["gyroscope"] == {"filter": "none"} == entry["accelerometer"]
+    no_delay = {"rates": 0.0, "increments": 0.0}
+    assert entry["gyroscope"] == {"filter": "none", "delay_s": no_delay} == entry["accelerometer"]
     for col in ("f_z", "w_x"):
         assert np.max(np.abs(ds.imu[col] - ds.truth[col])) <= 1e-9 * (1 + ds.truth[col].abs().max())
 

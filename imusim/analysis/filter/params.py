@@ -227,7 +227,7 @@ _MODELLED_EXTRA = frozenset(
 )
 
 #: The keys of a profile's ``imu:`` block the filter knows.
-_IMU_KEYS = frozenset({"grade", "accelerometer", "gyroscope", "clock"})
+_IMU_KEYS = frozenset({"grade", "accelerometer", "gyroscope", "clock", "sampling"})
 
 
 def _unmodelled(p, path) -> None:
@@ -253,8 +253,9 @@ def _unmodelled(p, path) -> None:
                 f"{path}: the {p.sensor} has {f.name} = {value!r}, an IMU error the reference "
                 "filter has no model of; it models white noise, quantization, Gauss-Markov "
                 "bias components, turn-on bias and random walk, scale factor, misalignment, "
-                "the gyro's g- and g^2-sensitivity and the accelerometer's nonlinearity (leave "
-                "the term out of the profile to filter it)"
+                "the gyro's g- and g^2-sensitivity, nonlinearity and scale-factor "
+                "g-sensitivity, and the accelerometer's nonlinearity (leave the term out of "
+                "the profile to filter it)"
             )
 
 
@@ -308,6 +309,27 @@ class Sensors:
     baro: object = None  # imusim.sensors.baro.BaroConfig
     mag: object = None  # imusim.sensors.mag.MagConfig
     gravity_constant: float | None = None
+    #: Per triad, the sampling chain's delay of the rate samples and of the increments [output
+    #: samples] (:mod:`imusim.analysis.filter.chain`); None without a chain.
+    chain_delays: dict | None = None
+
+
+def _chain_delays(manifest, imu, path) -> dict | None:
+    """The sampling chain's delays from the manifest's record of it (None without one)."""
+    from ...sensors.imu.sampling import chain_delays
+
+    if not (imu or {}).get("sampling"):
+        return None
+    entry = ((manifest.get("sensors") or {}).get("ImuErrors") or {}).get("physics") or {}
+    try:
+        return chain_delays(entry["sampling"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FilterError(
+            f"{path}: the profile's imu block has a sampling chain, but the manifest's record "
+            f"of it (sensors.ImuErrors.physics.sampling) is missing or incomplete ({exc!r}); "
+            "the reference filter takes the chain's delay from that record (generate the "
+            "dataset again)"
+        ) from None
 
 
 def sensors_of(manifest, path) -> Sensors:
@@ -358,6 +380,7 @@ def sensors_of(manifest, path) -> Sensors:
         baro=config("baro", BaroConfig),
         mag=config("mag", MagConfig),
         gravity_constant=None if g_const is None else float(g_const),
+        chain_delays=_chain_delays(manifest, imu, path),
     )
 
 

@@ -53,6 +53,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from ...nav import quaternion as quat
+from .chain import undelayed
 from .clocks import aiding_events, clock_pairs, columns, jitter_var, rates_of_change, shifted
 from .initial import initial_estimate, start_from_fix
 from .measurements import Points, baro, gnss, magnetometer, odometer, update
@@ -336,6 +337,7 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
     clk_pairs = other if tos else {}
     imu = _imu_arrays(ds, path)
     check_range(imu, s, path)
+    imu = undelayed(imu, s.chain_delays) if s.chain_delays else imu  # chain.py
     t_imu = imu["t"]
     events = aiding_events(ds, t_imu, use, path)
     lay, aug = _layout(s, opt, use, path, clk_pairs)

@@ -44,7 +44,14 @@ from pydantic import Field, field_validator, model_validator
 from ...core.schema import Model, Positive, issues
 from ...nav.inverse import body_rates
 
-__all__ = ["MAX_ODR_HZ", "SamplingChain", "SamplingConfig", "decimation", "sampling_problems"]
+__all__ = [
+    "MAX_ODR_HZ",
+    "SamplingChain",
+    "SamplingConfig",
+    "chain_delays",
+    "decimation",
+    "sampling_problems",
+]
 
 #: The highest internal rate accepted [Hz]: above every MEMS IMU's (a few tens of kHz); the
 #: truth is evaluated at that rate.
@@ -289,7 +296,20 @@ class SamplingChain:
             self.y_prev = y[:, -1].copy()
         return rates, incs
 
+    def delays(self) -> dict[str, tuple[float, float]]:
+        """Per triad, the group delay at zero frequency of its rate samples and of its
+        increments [output samples]: the rates and integrated increments are the filter's
+        own delay; summed increments add the raw samples of (t_{k-1}, t_k], each the midpoint
+        of its internal interval, so they lead by half an internal sample."""
+        out = {}
+        for sensor, f in zip(_TRIADS, self.filters, strict=True):
+            rates = f.delay_samples() / self.M
+            summed = self.config.increments == "summed"
+            out[sensor] = (rates, -0.5 / self.M if summed else rates)
+        return out
+
     def manifest_entry(self) -> dict:
+        delays = self.delays()
         return {
             "odr_hz": self.config.odr_hz,
             "internal_rate_hz": self.fs,
@@ -299,8 +319,33 @@ class SamplingChain:
                 if self.config.increments == "summed"
                 else "trapezoid of the filtered internal samples"
             ),
-            **{s: f.manifest_entry() for s, f in zip(_TRIADS, self.filters, strict=True)},
+            **{
+                s: {
+                    **f.manifest_entry(),
+                    # for the reader: the latency of the slow motion in the output [s]
+                    "delay_s": {
+                        "rates": delays[s][0] * self.M / self.fs,
+                        "increments": delays[s][1] * self.M / self.fs,
+                    },
+                }
+                for s, f in zip(_TRIADS, self.filters, strict=True)
+            },
         }
+
+
+def chain_delays(entry: dict) -> dict[str, tuple[float, float]]:
+    """:meth:`SamplingChain.delays` of the chain a dataset's manifest describes (its
+    ``physics.sampling`` entry): per triad, the group delay of the rate samples and of the
+    increments at zero frequency [output samples]."""
+    M, fs = int(entry["decimation"]), float(entry["internal_rate_hz"])
+    summed = str(entry.get("increments", "")).startswith("sum")
+    out = {}
+    for sensor in _TRIADS:
+        e = entry[sensor]
+        bw = e.get("bandwidth_hz") if e["filter"] == "butterworth" else None
+        rates = _Filter(e["filter"], bw, int(e.get("order", 1)), fs, M).delay_samples() / M
+        out[sensor] = (rates, -0.5 / M if summed else rates)
+    return out
 
 
 class _Filter:
@@ -331,6 +376,21 @@ class _Filter:
         else:
             _, h = self.ss.freqz(self.b, [1.0], worN=w, fs=self.fs)
         return np.abs(h)
+
+    def delay_samples(self) -> float:
+        """The group delay at zero frequency [internal samples]: how far behind its input a
+        slowly varying signal comes out.  For H = B(z) / A(z), arg H(e^jw) = -w (sum k b_k /
+        sum b_k - sum k a_k / sum a_k) + O(w^3) about w = 0, section by section."""
+        if self.kind == "none":
+            return 0.0
+        if self.sos is None:
+            sections = [(self.b, np.ones(1))]
+        else:
+            sections = [(row[:3], row[3:]) for row in self.sos]
+        delay = 0.0
+        for b, a in sections:
+            delay += np.arange(len(b)) @ b / b.sum() - np.arange(len(a)) @ a / a.sum()
+        return float(delay)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.kind == "none":

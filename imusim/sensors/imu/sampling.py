@@ -299,14 +299,8 @@ class SamplingChain:
     def delays(self) -> dict[str, tuple[float, float]]:
         """Per triad, the group delay at zero frequency of its rate samples and of its
         increments [output samples]: the rates and integrated increments are the filter's
-        own delay; summed increments add the raw samples of (t_{k-1}, t_k], each the midpoint
-        of its internal interval, so they lead by half an internal sample."""
-        out = {}
-        for sensor, f in zip(_TRIADS, self.filters, strict=True):
-            rates = f.delay_samples() / self.M
-            summed = self.config.increments == "summed"
-            out[sensor] = (rates, -0.5 / self.M if summed else rates)
-        return out
+        own delay; summed increments lead by half an internal sample."""
+        return _delays(self.filters, self.M, self.config.increments == "summed")
 
     def manifest_entry(self) -> dict:
         delays = self.delays()
@@ -338,12 +332,19 @@ def chain_delays(entry: dict) -> dict[str, tuple[float, float]]:
     ``physics.sampling`` entry): per triad, the group delay of the rate samples and of the
     increments at zero frequency [output samples]."""
     M, fs = int(entry["decimation"]), float(entry["internal_rate_hz"])
-    summed = str(entry.get("increments", "")).startswith("sum")
-    out = {}
+    filters = []
     for sensor in _TRIADS:
         e = entry[sensor]
         bw = e.get("bandwidth_hz") if e["filter"] == "butterworth" else None
-        rates = _Filter(e["filter"], bw, int(e.get("order", 1)), fs, M).delay_samples() / M
+        filters.append(_Filter(e["filter"], bw, int(e.get("order", 1)), fs, M))
+    return _delays(filters, M, str(entry.get("increments", "")).startswith("sum"))
+
+
+def _delays(filters, M: int, summed: bool) -> dict[str, tuple[float, float]]:
+    out = {}
+    for sensor, f in zip(_TRIADS, filters, strict=True):
+        rates = f.delay_samples() / M
+        # The raw samples of (t_{k-1}, t_k] are each the midpoint of their internal interval.
         out[sensor] = (rates, -0.5 / M if summed else rates)
     return out
 

@@ -320,8 +320,7 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
         "baro": "baro" in ds.tables and s.baro is not None,
         "mag": "mag" in ds.tables and s.mag is not None,
     }
-    what = {"gnss": "GNSS receiver", "odometer": "odometer", "baro": "barometer"}
-    what["mag"] = "magnetometer"
+    what = dict(gnss="GNSS receiver", odometer="odometer", baro="barometer", mag="magnetometer")
     use = {k: _choose(getattr(opt, k), have[k], what[k], path) for k in have}
     if not use["gnss"]:
         raise FilterError(
@@ -463,8 +462,7 @@ def run_filter(dataset, options: FilterOptions | None = None, progress=None):
             stops = np.union1d(ev_all[(ev_all > w0) & (ev_all <= w1)], steps[1:])
             cut = np.searchsorted(rows, np.append(stops, w1 + 1), side="left")
             x = np.zeros(lay.n)
-            X = np.empty((len(stops), lay.n))
-            Ps = np.empty((len(stops), lay.n, lay.n))
+            X, Ps = np.empty((len(stops), lay.n)), np.empty((len(stops), lay.n, lay.n))
             i = 0
             for k0, k1 in zip(steps[:-1], steps[1:], strict=True):
                 k0, k1 = int(k0), int(k1)

@@ -59,6 +59,8 @@ MAX_ODR_HZ = 100_000.0
 #: Internal samples evaluated at a time: bounds the memory of a window at a high rate.
 _BLOCK_SAMPLES = 65536
 _TRIADS = ("accelerometer", "gyroscope")
+#: How a manifest names summed increments (:func:`chain_delays` reads it back).
+_SUMMED = "sum of the raw internal samples"
 _KINDS = Literal["butterworth", "sinc", "none"]
 
 
@@ -309,7 +311,7 @@ class SamplingChain:
             "internal_rate_hz": self.fs,
             "decimation": self.M,
             "increments": (
-                "sum of the raw internal samples"
+                _SUMMED
                 if self.config.increments == "summed"
                 else "trapezoid of the filtered internal samples"
             ),
@@ -337,7 +339,7 @@ def chain_delays(entry: dict) -> dict[str, tuple[float, float]]:
         e = entry[sensor]
         bw = e.get("bandwidth_hz") if e["filter"] == "butterworth" else None
         filters.append(_Filter(e["filter"], bw, int(e.get("order", 1)), fs, M))
-    return _delays(filters, M, str(entry.get("increments", "")).startswith("sum"))
+    return _delays(filters, M, entry.get("increments") == _SUMMED)
 
 
 def _delays(filters, M: int, summed: bool) -> dict[str, tuple[float, float]]:
